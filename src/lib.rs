@@ -1,5 +1,3 @@
 //! The waymark harness library: recordings and the pieces the CLI commands share.
 
-pub mod fsutil;
-pub mod npy;
 pub mod record;

@@ -6,7 +6,7 @@ use common::TempDir;
 use std::path::PathBuf;
 use std::process::Command;
 
-use waymark::npy::{self, Array2};
+use waymark_datasets::npy::{self, Array2};
 use waymark::record::read_recording;
 
 fn waymark(args: &[&str]) -> std::process::Output {
@@ -52,7 +52,7 @@ fn replay_reproduces_a_state_and_rejects_bad_input() {
     let dir = tmp.0.clone();
     let actions = dir.join("a.npy");
     let out = dir.join("obs.npy");
-    npy::write(&actions, &Array2 { rows: 3, cols: 2, data: vec![1.0, 0.0, 1.0, 0.0, 0.0, -1.0] }).unwrap();
+    npy::write_file(&actions, &Array2 { rows: 3, cols: 2, data: vec![1.0, 0.0, 1.0, 0.0, 0.0, -1.0] }).unwrap();
     let run = |acts: &PathBuf| {
         waymark(&[
             "replay", "pointmaze-medium-v0", "--qpos0", "0,0", "--qvel0", "0 0",
@@ -60,12 +60,12 @@ fn replay_reproduces_a_state_and_rejects_bad_input() {
         ])
     };
     assert!(run(&actions).status.success());
-    let obs = npy::read(&out).unwrap();
+    let obs = npy::read_file(&out).unwrap();
     assert_eq!((obs.rows, obs.cols), (3, 2));
     // The point moves 0.2 m per unit action along +x twice, then -y once.
     assert!((obs.row(1)[0] - 0.4).abs() < 1e-6 && (obs.row(2)[1] + 0.2).abs() < 1e-6, "{obs:?}");
     // An 8-dimensional action file for a 2-dimensional env is a clear error.
-    npy::write(&actions, &Array2 { rows: 1, cols: 8, data: vec![0.0; 8] }).unwrap();
+    npy::write_file(&actions, &Array2 { rows: 1, cols: 8, data: vec![0.0; 8] }).unwrap();
     let bad = run(&actions);
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("8 columns"), "{}", String::from_utf8_lossy(&bad.stderr));

@@ -172,6 +172,17 @@ impl MazeEnv {
         Ok(self.obs())
     }
 
+    /// Starts a free-running episode for data collection: the robot at `xy` with D4RL's reset
+    /// noise, drawn from a stream seeded by `seed`. There is no goal and no time limit: the
+    /// collector steps with [`MazeEnv::step_physics`] and picks its own goals.
+    pub fn reset_to(&mut self, xy: [f64; 2], seed: u64) -> Vec<f64> {
+        self.rng = rng_from_seed(seed);
+        self.place_robot(xy);
+        self.elapsed = 0;
+        self.finished = false;
+        self.obs()
+    }
+
     /// The robot at `xy` with D4RL's reset noise drawn from the env stream.
     fn place_robot(&mut self, xy: [f64; 2]) {
         self.data.reset();

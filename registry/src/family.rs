@@ -7,25 +7,7 @@ use waymark_envs::{MazeEnvConfig, MazeFile, Robot, TaskSet};
 
 use crate::id::{EnvId, EnvIdError};
 
-/// The offline dataset an id is bound to (the datasets themselves come with the next issue).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum DatasetKind {
-    /// D4RL's play data: the ant walks between hand-picked goal cells (`g` in maze files).
-    Play,
-    /// D4RL's diverse data: random goals anywhere in the maze.
-    Diverse,
-}
-
-impl DatasetKind {
-    /// The kind's name, as JSON spells it.
-    pub fn name(self) -> &'static str {
-        match self {
-            DatasetKind::Play => "play",
-            DatasetKind::Diverse => "diverse",
-        }
-    }
-}
+pub use waymark_datasets::DatasetKind;
 
 /// How a maze becomes an env.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

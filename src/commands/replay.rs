@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use anyhow::{ensure, Context, Result};
 use clap::Args;
 
-use waymark::npy::{self, Array2};
+use waymark_datasets::npy::{self, Array2};
 use waymark_envs::{Env, ResetOptions};
 use waymark_registry::Registry;
 
@@ -42,7 +42,7 @@ pub fn run(args: ReplayArgs, registry: &Registry) -> Result<()> {
     let mut env = spec.make()?;
     let qpos = parse_numbers("--qpos0", &args.qpos0)?;
     let qvel = parse_numbers("--qvel0", &args.qvel0)?;
-    let actions = npy::read(&args.actions)?;
+    let actions = npy::read_file(&args.actions).map_err(anyhow::Error::msg)?;
     let dim = env.action_space().dim();
     ensure!(
         actions.cols == dim,
@@ -59,7 +59,7 @@ pub fn run(args: ReplayArgs, registry: &Registry) -> Result<()> {
         out.data.extend_from_slice(&obs);
         out.rows += 1;
     }
-    npy::write(&args.out, &out)?;
+    npy::write_file(&args.out, &out).with_context(|| format!("cannot write {}", args.out.display()))?;
     println!("{}: replayed {} actions, wrote {}", spec.id, out.rows, args.out.display());
     Ok(())
 }

@@ -1,0 +1,279 @@
+//! D4RL-style data collection with the scripted oracle (BFS waypoints + trot gait).
+//!
+//! An episode starts the robot in a free cell drawn uniformly (D4RL's multi-start), draws a goal
+//! and walks to it; once within the success radius it draws the next goal, so one fixed-length
+//! episode crosses many cells (reference §3.6 and §5.5). `diverse` draws goals uniformly over
+//! the free cells, `play` from the maze's hand-picked goal cells (`g`). Actions get Gaussian
+//! noise, then clipping; the ant's gait parameters are drawn per episode.
+//!
+//! Each episode's randomness comes from its own seed, derived from the run seed and the
+//! episode index, so the result does not depend on the number of threads.
+
+use rand::RngExt;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use waymark_envs::maze::CellIdx;
+use waymark_envs::rng::{derive_seed, rng_from_seed, uniform, WaymarkRng};
+use waymark_envs::{EnvError, GaitParams, MazeEnv, MazeEnvConfig, MazeGrid, OracleNavigator};
+
+use crate::dataset::{Dataset, DatasetParts, Matrix, Metadata, Split, FORMAT_VERSION};
+use crate::error::DatasetError;
+
+/// Bumped whenever the same settings would collect different data.
+pub const COLLECTOR_VERSION: u32 = 1;
+
+/// A collected goal lies this far (m, per axis, uniform) from its cell centre (OGBench's
+/// `add_noise_to_goal`); walls start 2 m from the centre, so goals stay inside their cell.
+const GOAL_NOISE: f64 = 1.0;
+
+/// Which goals the collector walks to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DatasetKind {
+    /// D4RL's play data: goals are the maze's hand-picked goal cells (`g` in maze files).
+    Play,
+    /// D4RL's diverse data: goals anywhere in the maze.
+    Diverse,
+}
+
+impl DatasetKind {
+    /// The kind's name, as JSON and the CLI spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            DatasetKind::Play => "play",
+            DatasetKind::Diverse => "diverse",
+        }
+    }
+}
+
+/// How a dataset is collected. The defaults are D4RL's: 1000 episodes of 1000 steps, noise 0.2.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollectSettings {
+    pub kind: DatasetKind,
+    /// Training episodes; another tenth goes to the validation split.
+    pub episodes: usize,
+    /// Transitions per episode: each episode stores `steps + 1` rows, the last one ending it.
+    pub steps: usize,
+    /// Standard deviation of the Gaussian action noise, added before clipping to [-1, 1].
+    pub noise: f64,
+    pub seed: u64,
+    /// [`COLLECTOR_VERSION`] of the collector that ran.
+    pub collector_version: u32,
+}
+
+impl CollectSettings {
+    pub fn d4rl(kind: DatasetKind, seed: u64) -> CollectSettings {
+        CollectSettings { kind, episodes: 1000, steps: 1000, noise: 0.2, seed, collector_version: COLLECTOR_VERSION }
+    }
+
+    /// Episodes of the validation split (OGBench: a tenth of the training episodes).
+    pub fn val_episodes(&self) -> usize {
+        self.episodes / 10
+    }
+}
+
+/// The rows of one episode, in the file's layout.
+#[derive(Default)]
+struct EpisodeRows {
+    observations: Vec<f32>,
+    actions: Vec<f32>,
+    qpos: Vec<f32>,
+    qvel: Vec<f32>,
+    goals: Vec<f32>,
+}
+
+/// A goal xy in a cell of `cells` other than `current` (when there is another).
+fn draw_goal(grid: &MazeGrid, cells: &[CellIdx], current: Option<CellIdx>, rng: &mut WaymarkRng) -> [f64; 2] {
+    let cell = loop {
+        let cell = cells[rng.random_range(0..cells.len())];
+        if cells.len() == 1 || Some(cell) != current {
+            break cell;
+        }
+    };
+    let [x, y] = grid.cell_center(cell);
+    [x + uniform(rng, -GOAL_NOISE, GOAL_NOISE), y + uniform(rng, -GOAL_NOISE, GOAL_NOISE)]
+}
+
+fn collect_episode(env: &mut MazeEnv, settings: &CollectSettings, seed: u64) -> Result<EpisodeRows, EnvError> {
+    let mut rng = rng_from_seed(seed);
+    let config = env.config();
+    let (grid, robot, radius) = (config.maze.grid.clone(), config.robot, config.success_radius);
+    let free: Vec<CellIdx> = grid.free_cells().collect();
+    let goal_cells = match settings.kind {
+        DatasetKind::Diverse => free.clone(),
+        DatasetKind::Play => config.maze.play_goal_cells(),
+    };
+    let start = free[rng.random_range(0..free.len())];
+    let gait = GaitParams::randomized(&mut rng);
+    let mut obs = env.reset_to(grid.cell_center(start), rng.random());
+    let mut goal = draw_goal(&grid, &goal_cells, Some(start), &mut rng);
+    let mut oracle = OracleNavigator::new(&grid, robot, gait, settings.noise);
+    oracle.reset(goal, &mut rng);
+
+    let rows = settings.steps + 1;
+    let mut out = EpisodeRows::default();
+    let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<_>>();
+    for t in 0..rows {
+        let action = oracle.act(&obs, &mut rng);
+        out.observations.extend(f32s(&obs));
+        out.actions.extend(f32s(&action));
+        out.qpos.extend(f32s(env.qpos()));
+        out.qvel.extend(f32s(env.qvel()));
+        out.goals.extend(f32s(&goal));
+        if t + 1 == rows {
+            break;
+        }
+        obs = env.step_physics(&action)?;
+        let xy = env.xy();
+        if (xy[0] - goal[0]).hypot(xy[1] - goal[1]) <= radius {
+            goal = draw_goal(&grid, &goal_cells, grid.cell_of(xy), &mut rng);
+            oracle.set_goal(goal);
+        }
+    }
+    Ok(out)
+}
+
+/// Collects the episodes `first..first + count` in parallel and joins them in order.
+fn collect_split(
+    config: &MazeEnvConfig,
+    settings: &CollectSettings,
+    episodes: std::ops::Range<usize>,
+    progress: &(dyn Fn() + Sync),
+) -> Result<DatasetParts, DatasetError> {
+    let per_episode: Vec<EpisodeRows> = episodes
+        .into_par_iter()
+        .map_init(
+            || MazeEnv::new(config.clone()),
+            |env, episode| {
+                let env = env.as_mut().map_err(|e| DatasetError::Invalid(e.to_string()))?;
+                let rows = collect_episode(env, settings, derive_seed(settings.seed, episode as u64))?;
+                progress();
+                Ok(rows)
+            },
+        )
+        .collect::<Result<_, DatasetError>>()?;
+    let rows = per_episode.len() * (settings.steps + 1);
+    let join = |field: fn(&EpisodeRows) -> &Vec<f32>| -> Result<Matrix, DatasetError> {
+        let data: Vec<f32> = per_episode.iter().flat_map(|e| field(e).iter().copied()).collect();
+        let cols = data.len() / rows.max(1);
+        Matrix::new(rows, cols, data).map_err(DatasetError::Invalid)
+    };
+    let trajectory_end = (0..rows).map(|i| (i + 1) % (settings.steps + 1) == 0).collect();
+    Ok(DatasetParts {
+        observations: join(|e| &e.observations)?,
+        actions: join(|e| &e.actions)?,
+        qpos: Some(join(|e| &e.qpos)?),
+        qvel: Some(join(|e| &e.qvel)?),
+        goals: Some(join(|e| &e.goals)?),
+        trajectory_end,
+    })
+}
+
+/// Collects the training and validation datasets of `settings` in the env `config` (registered
+/// as `env_id`). `progress` is called once per finished episode, from any thread.
+pub fn collect(
+    env_id: &str,
+    config: &MazeEnvConfig,
+    settings: &CollectSettings,
+    progress: &(dyn Fn() + Sync),
+) -> Result<(Dataset, Dataset), DatasetError> {
+    if settings.episodes == 0 || settings.steps == 0 {
+        return Err(DatasetError::Invalid("a dataset needs at least one episode of at least one step".into()));
+    }
+    if !(settings.noise.is_finite() && settings.noise >= 0.0) {
+        return Err(DatasetError::Invalid(format!("action noise must be a finite number >= 0, not {}", settings.noise)));
+    }
+    // Fail early, on this thread, if the env cannot be built.
+    MazeEnv::new(config.clone())?;
+    let metadata = |split| Metadata {
+        format_version: FORMAT_VERSION,
+        env_id: env_id.to_owned(),
+        env: config.clone(),
+        collector: settings.clone(),
+        split,
+        waymark_version: env!("CARGO_PKG_VERSION").to_owned(),
+    };
+    let train_end = settings.episodes;
+    let val_end = train_end + settings.val_episodes();
+    let train = collect_split(config, settings, 0..train_end, progress)?;
+    let train = Dataset::new(train, Some(metadata(Split::Train))).map_err(DatasetError::Invalid)?;
+    let val = if val_end > train_end {
+        collect_split(config, settings, train_end..val_end, progress)?
+    } else {
+        // Fewer than ten episodes: the validation split is the last training episode.
+        collect_split(config, settings, train_end - 1..train_end, &|| {})?
+    };
+    let val = Dataset::new(val, Some(metadata(Split::Val))).map_err(DatasetError::Invalid)?;
+    Ok((train, val))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use waymark_envs::maze::builtin_maze;
+    use waymark_envs::{Robot, TaskSet};
+
+    fn medium(robot: Robot) -> MazeEnvConfig {
+        MazeEnvConfig::new(builtin_maze("medium").unwrap(), robot, TaskSet::D4rl)
+    }
+
+    fn small(kind: DatasetKind, episodes: usize, steps: usize) -> CollectSettings {
+        CollectSettings { episodes, steps, ..CollectSettings::d4rl(kind, 7) }
+    }
+
+    #[test]
+    fn collection_is_deterministic_whatever_the_thread_count() {
+        let config = medium(Robot::Ant);
+        let settings = small(DatasetKind::Diverse, 3, 40);
+        let run = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| collect("antmaze-medium-diverse-v0", &config, &settings, &|| {}).unwrap())
+        };
+        let (one, _) = run(1);
+        let (two, val) = run(2);
+        assert_eq!(one, two);
+        assert_eq!(one.rows(), 3 * 41);
+        assert_eq!(one.num_trajectories(), 3);
+        assert_eq!(one.num_transitions(), 3 * 40);
+        assert_eq!(one.obs_dim(), 29);
+        assert_eq!(val.num_trajectories(), 1);
+        assert_eq!(val.metadata.as_ref().unwrap().split, Split::Val);
+        // The stored observation is the state before the step: qpos ++ qvel.
+        let (q, v) = (one.qpos().unwrap(), one.qvel().unwrap());
+        assert_eq!(&one.observations().row(50)[..15], q.row(50));
+        assert_eq!(&one.observations().row(50)[15..], v.row(50));
+        // Actions are clipped to the action space.
+        assert!(one.actions().data().iter().all(|a| (-1.0..=1.0).contains(a)));
+    }
+
+    #[test]
+    fn play_goals_come_from_the_goal_cells_and_goals_change_on_arrival() {
+        let config = medium(Robot::Point);
+        let grid = config.maze.grid.clone();
+        let goal_cells = config.maze.play_goal_cells();
+        let (d, _) = collect("pointmaze-medium-v0", &config, &small(DatasetKind::Play, 2, 300), &|| {}).unwrap();
+        let goals = d.goals().unwrap();
+        let mut distinct = Vec::new();
+        for i in 0..d.rows() {
+            let g = goals.row(i);
+            let cell = grid.cell_of([g[0] as f64, g[1] as f64]).unwrap();
+            assert!(goal_cells.contains(&cell), "goal {g:?} in {cell:?}");
+            if distinct.last() != Some(&cell) {
+                distinct.push(cell);
+            }
+        }
+        // The point mass walks 300 steps: it reaches several goals.
+        assert!(distinct.len() >= 4, "{distinct:?}");
+    }
+
+    #[test]
+    fn bad_settings_are_errors() {
+        let config = medium(Robot::Point);
+        let bad = |s: CollectSettings| collect("x", &config, &s, &|| {}).unwrap_err().to_string();
+        assert!(bad(small(DatasetKind::Play, 0, 10)).contains("at least one episode"));
+        let mut nan = small(DatasetKind::Play, 1, 10);
+        nan.noise = f64::NAN;
+        assert!(bad(nan).contains("noise"));
+    }
+}

@@ -1,0 +1,39 @@
+//! waymark datasets: offline data for goal-conditioned agents.
+//!
+//! - [`dataset`]: the in-memory [`Dataset`] every reader produces (contiguous `f32` rows,
+//!   trajectory boundaries precomputed),
+//! - [`collect`]: D4RL-style play/diverse collection with the scripted oracle,
+//! - [`npz`]: the native, OGBench-compatible `.npz` files (and OGBench's own),
+//! - [`d4rl`]: D4RL's HDF5 files (feature `hdf5`),
+//! - [`check`]: `dataset validate`, [`summary`]: `dataset inspect`,
+//! - [`npy`], [`fsutil`]: `.npy` arrays and atomic writes.
+
+pub mod check;
+pub mod collect;
+#[cfg(feature = "hdf5")]
+pub mod d4rl;
+pub mod dataset;
+pub mod error;
+pub mod fsutil;
+pub mod npy;
+pub mod npz;
+pub mod summary;
+
+pub use collect::{collect, CollectSettings, DatasetKind};
+pub use dataset::{Dataset, DatasetParts, Matrix, Metadata, Split};
+pub use error::DatasetError;
+pub use npz::{read_npz, read_npz_with_val, write_npz};
+
+use std::path::Path;
+
+/// Reads a dataset by its extension: `.npz` (native or OGBench) or `.hdf5`/`.h5` (D4RL).
+pub fn read_dataset(path: &Path) -> Result<Dataset, DatasetError> {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("npz") => read_npz(path),
+        #[cfg(feature = "hdf5")]
+        Some("hdf5" | "h5") => d4rl::read_d4rl_hdf5(path),
+        #[cfg(not(feature = "hdf5"))]
+        Some("hdf5" | "h5") => Err(DatasetError::file(path, "is HDF5, and this build has no HDF5 support (feature `hdf5`)")),
+        _ => Err(DatasetError::file(path, "has an unknown extension; datasets are .npz (native, OGBench) or .hdf5 (D4RL)")),
+    }
+}
