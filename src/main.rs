@@ -1,4 +1,4 @@
-//! `waymark`: the command-line front end (envs, mazes, rollouts, recordings).
+//! `waymark`: the command-line front end (envs, mazes, rollouts, datasets, recordings).
 
 use std::process::ExitCode;
 
@@ -32,6 +32,13 @@ enum Command {
     Rollout(commands::rollout::RolloutArgs),
     /// Open-loop replay of an action sequence from a given physics state.
     Replay(commands::replay::ReplayArgs),
+    /// Collect a D4RL-style offline dataset with the scripted oracle.
+    Collect(commands::collect::CollectArgs),
+    /// Inspect and validate offline datasets (.npz, D4RL .hdf5).
+    Dataset {
+        #[command(subcommand)]
+        command: commands::dataset::DatasetCommand,
+    },
 }
 
 fn main() -> ExitCode {
@@ -42,6 +49,8 @@ fn main() -> ExitCode {
             Command::Maze { command } => commands::maze::run(command, &registry),
             Command::Rollout(args) => commands::rollout::run(args, &registry),
             Command::Replay(args) => commands::replay::run(args, &registry),
+            Command::Collect(args) => commands::collect::run(args, &registry),
+            Command::Dataset { command } => commands::dataset::run(command, &registry),
         }
     });
     match result {

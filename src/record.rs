@@ -20,6 +20,8 @@
 //! | `/episodes/<index>/torso_z` | `Scalars`, torso height (ant only) | `step` timeline |
 //! | `/episodes/<index>/action` | `Scalars`, one series per action dimension (`a0`, ...) | `step` timeline |
 //! | `/summary/success`, `/summary/steps` | `Scalars`, 1/0 and episode length | `episode` timeline |
+//! | `/dataset/paths` | `LineStrips3D`, one torso path per dataset trajectory | static |
+//! | `/dataset/coverage` | `Boxes3D`, a floor tile per free cell coloured by visits | static |
 //!
 //! Everything about an episode is sent in a handful of `send_columns`/`log_static` calls, never
 //! one call per step, so recording costs little next to the physics (rerun-io/rerun#6031: per-row
@@ -139,6 +141,38 @@ impl Recorder {
         )?;
         self.stream.log_static("maze/start", &cell_marker(grid, grid.start(), "start", START_COLOR))?;
         self.stream.log_static("maze/goal", &cell_marker(grid, grid.goal(), "goal", GOAL_COLOR))?;
+        Ok(())
+    }
+
+    /// Logs an offline dataset, statically: the torso path of each trajectory (one line strip
+    /// each, all in `/dataset/paths`) and the per-cell visit counts as floor tiles coloured from
+    /// blue (rare) to red (most visited), with the count as label, in `/dataset/coverage`.
+    pub fn log_dataset(&self, grid: &MazeGrid, paths: &[Vec<[f64; 2]>], visits: &[Vec<u64>]) -> anyhow::Result<()> {
+        let strips = paths.iter().map(|p| p.iter().map(|&xy| lifted(xy, FLAT_PATH_Z as f32)).collect::<Vec<_>>());
+        self.stream.log_static(
+            "dataset/paths",
+            &LineStrips3D::new(strips).with_radii([PATH_RADIUS / 2.0]).with_colors([TORSO_COLOR]),
+        )?;
+        let max = visits.iter().flatten().copied().max().unwrap_or(0).max(1);
+        let cells: Vec<(CellIdx, u64)> = grid.free_cells().map(|(i, j)| ((i, j), visits[i][j])).collect();
+        let half_cell = (CELL_SIZE / 2.0) as f32;
+        let heat = |v: u64| {
+            let t = ((1 + v) as f32).ln() / ((1 + max) as f32).ln();
+            Rgba32::from_rgb((255.0 * t) as u8, 60, (255.0 * (1.0 - t)) as u8)
+        };
+        self.stream.log_static(
+            "dataset/coverage",
+            &Boxes3D::from_centers_and_half_sizes(
+                cells.iter().map(|&(c, _)| {
+                    let [x, y] = grid.cell_center(c);
+                    [x as f32, y as f32, FLOOR_MARKER_HALF_HEIGHT]
+                }),
+                cells.iter().map(|_| [half_cell, half_cell, FLOOR_MARKER_HALF_HEIGHT]),
+            )
+            .with_colors(cells.iter().map(|&(_, v)| heat(v)))
+            .with_fill_mode(FillMode::Solid)
+            .with_labels(cells.iter().map(|&(c, v)| format!("cell {c:?}: {v} visits"))),
+        )?;
         Ok(())
     }
 
@@ -327,7 +361,7 @@ pub fn read_recording(path: &Path) -> anyhow::Result<BTreeMap<String, RecordedEn
 fn readme() -> String {
     let rerun_version = rerun::build_info().version;
     format!(
-        "# waymark rollout recording\n\n\
+        "# waymark recording\n\n\
          Written by waymark {} with the rerun Rust SDK {rerun_version}. \
          Open it with the viewer of the same version: `pip install rerun-sdk=={rerun_version}`, \
          then `rerun <file>.rrd`.\n\n\
@@ -338,7 +372,9 @@ fn readme() -> String {
          * `/episodes/<index>/torso`, `torso_z`, `action`: per-step data, \
          on the `{STEP_TIMELINE}` timeline\n\
          * `/summary/success`, `/summary/steps`: one value per episode, \
-         on the `{EPISODE_TIMELINE}` timeline\n",
+         on the `{EPISODE_TIMELINE}` timeline\n\
+         * `/dataset/paths`, `/dataset/coverage`: a dataset's trajectories and per-cell visits \
+         (from `waymark dataset inspect --record`)\n",
         env!("CARGO_PKG_VERSION"),
     )
 }

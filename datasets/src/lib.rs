@@ -8,6 +8,7 @@
 //! - [`check`]: `dataset validate`, [`summary`]: `dataset inspect`,
 //! - [`npy`], [`fsutil`]: `.npy` arrays and atomic writes.
 
+pub mod cache;
 pub mod check;
 pub mod collect;
 #[cfg(feature = "hdf5")]

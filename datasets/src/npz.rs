@@ -142,6 +142,21 @@ pub fn read_npz(path: &Path) -> Result<Dataset, DatasetError> {
     Dataset::new(parts, metadata).map_err(|problem| DatasetError::file(path, problem))
 }
 
+/// The metadata of a waymark file without reading its arrays; `None` for files without any
+/// (OGBench's own).
+pub fn read_metadata(path: &Path) -> Result<Option<Metadata>, DatasetError> {
+    let mut archive = open_archive(path)?;
+    if archive.index_for_name(&format!("{METADATA_KEY}.npy")).is_none() {
+        return Ok(None);
+    }
+    let Array::Text(json) = read_array(&mut archive, METADATA_KEY)
+        .map_err(|problem| DatasetError::file(path, format!("array '{METADATA_KEY}' {problem}")))?
+    else {
+        unreachable!("the metadata key reads as text")
+    };
+    serde_json::from_str(&json).map(Some).map_err(|e| DatasetError::file(path, format!("has unreadable metadata: {e}")))
+}
+
 /// OGBench's name for the validation twin of `path`: `x.npz` -> `x-val.npz`.
 pub fn val_path(path: &Path) -> PathBuf {
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();

@@ -1,0 +1,154 @@
+//! `waymark collect <id> --kind play|diverse`: D4RL-style datasets from the scripted oracle,
+//! collected on all cores, cached and written atomically.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use waymark_datasets::cache::{cached_path, data_dir, is_reusable};
+use waymark_datasets::collect::{collect, CollectSettings, DatasetKind, COLLECTOR_VERSION};
+use waymark_datasets::npz::{val_path, write_npz};
+use waymark_registry::Registry;
+
+/// The dataset kinds, as the CLI spells them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum KindArg {
+    Play,
+    Diverse,
+}
+
+impl From<KindArg> for DatasetKind {
+    fn from(k: KindArg) -> DatasetKind {
+        match k {
+            KindArg::Play => DatasetKind::Play,
+            KindArg::Diverse => DatasetKind::Diverse,
+        }
+    }
+}
+
+#[derive(Args)]
+pub struct CollectArgs {
+    /// Environment id; a `-play`/`-diverse` id implies its kind.
+    pub id: String,
+    /// Goals from the maze's goal cells (play) or from every free cell (diverse).
+    #[arg(long, value_enum)]
+    pub kind: Option<KindArg>,
+    /// Training episodes; a tenth more go to the `-val` file (D4RL size: 1000).
+    #[arg(long, default_value_t = 1000)]
+    pub episodes: usize,
+    /// Transitions per episode (D4RL: 1000).
+    #[arg(long, default_value_t = 1000)]
+    pub steps: usize,
+    /// Std of the Gaussian action noise, added before clipping (D4RL: 0.2).
+    #[arg(long, default_value_t = 0.2)]
+    pub noise: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output file (`.npz`); by default the cache under the data directory ($WAYMARK_DATA).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Collect again even when a finished file with the same settings exists.
+    #[arg(long)]
+    pub force: bool,
+    /// Print one JSON document instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct CollectReport {
+    id: String,
+    kind: DatasetKind,
+    path: PathBuf,
+    val_path: PathBuf,
+    /// The file existed with the same settings and was kept.
+    reused: bool,
+    rows: Option<usize>,
+    transitions: Option<usize>,
+    seconds: Option<f64>,
+    steps_per_second: Option<f64>,
+    threads: usize,
+}
+
+pub fn run(args: CollectArgs, registry: &Registry) -> Result<()> {
+    let spec = registry.spec(&args.id)?;
+    let kind: DatasetKind = match (args.kind.map(DatasetKind::from), spec.dataset) {
+        (Some(asked), Some(bound)) if asked != bound => {
+            bail!("{} is bound to {} data; drop --kind or use the {} id", args.id, bound.name(), asked.name())
+        }
+        (Some(kind), _) | (None, Some(kind)) => kind,
+        (None, None) => bail!("{} is bound to no dataset kind: pass --kind play or --kind diverse", args.id),
+    };
+    let settings = CollectSettings {
+        kind,
+        episodes: args.episodes,
+        steps: args.steps,
+        noise: args.noise,
+        seed: args.seed,
+        collector_version: COLLECTOR_VERSION,
+    };
+    let path = match args.out {
+        Some(p) => p,
+        None => cached_path(&data_dir()?, &args.id, &settings),
+    };
+    if path.extension().and_then(|e| e.to_str()) != Some("npz") {
+        bail!("{}: the output must be a .npz file", path.display());
+    }
+    let threads = rayon::current_num_threads();
+    let mut report = CollectReport {
+        id: args.id.clone(),
+        kind,
+        val_path: val_path(&path),
+        path: path.clone(),
+        reused: false,
+        rows: None,
+        transitions: None,
+        seconds: None,
+        steps_per_second: None,
+        threads,
+    };
+    if !args.force && is_reusable(&path, &args.id, &spec.config, &settings) {
+        report.reused = true;
+    } else {
+        let total = settings.episodes + settings.val_episodes().max(1);
+        let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new(total as u64) };
+        bar.set_style(
+            ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes, {elapsed} (eta {eta})")
+                .expect("a valid template")
+                .progress_chars("=> "),
+        );
+        bar.set_message(format!("collecting {} {}", args.id, kind.name()));
+        let start = Instant::now();
+        let (train, val) = collect(&args.id, &spec.config, &settings, &|| bar.inc(1))?;
+        let seconds = start.elapsed().as_secs_f64();
+        bar.finish_and_clear();
+        // The validation twin first: a finished training file implies a finished pair.
+        write_npz(&report.val_path, &val)?;
+        write_npz(&path, &train)?;
+        let steps = (train.num_transitions() + val.num_transitions()) as f64;
+        report.rows = Some(train.rows());
+        report.transitions = Some(train.num_transitions());
+        report.seconds = Some(seconds);
+        report.steps_per_second = Some(steps / seconds);
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else if report.reused {
+        println!("reusing {} (same env, settings and collector)", path.display());
+    } else {
+        println!(
+            "collected {} {} transitions in {:.1} s on {threads} threads ({:.0} steps/s): {} (+ {})",
+            report.transitions.unwrap_or(0),
+            kind.name(),
+            report.seconds.unwrap_or(0.0),
+            report.steps_per_second.unwrap_or(0.0),
+            path.display(),
+            report.val_path.display()
+        );
+    }
+    Ok(())
+}
