@@ -207,6 +207,44 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
+    /// An archive as OGBench's `generate_locomaze.py` writes it (`np.savez_compressed`).
+    fn write_ogbench(path: &Path, episodes: usize, rows_per_episode: usize) {
+        let rows = episodes * rows_per_episode;
+        let mut zip = ZipWriter::new(File::create(path).unwrap());
+        let options = SimpleFileOptions::default().compression_method(CompressionMethod::Deflated);
+        let obs: Vec<f32> = (0..rows * 29).map(|v| v as f32).collect();
+        let arrays: [(&str, usize, Vec<f32>); 4] = [
+            ("observations", 29, obs),
+            ("actions", 8, vec![0.1; rows * 8]),
+            ("qpos", 15, vec![0.2; rows * 15]),
+            ("qvel", 14, vec![0.3; rows * 14]),
+        ];
+        for (key, cols, data) in arrays {
+            zip.start_file(format!("{key}.npy"), options).unwrap();
+            npy::write_f32(&mut zip, &[rows, cols], &data).unwrap();
+        }
+        zip.start_file("terminals.npy", options).unwrap();
+        let ends: Vec<bool> = (0..rows).map(|i| (i + 1) % rows_per_episode == 0).collect();
+        npy::write_flags(&mut zip, &ends).unwrap();
+        zip.finish().unwrap();
+    }
+
+    #[test]
+    fn ogbench_files_and_their_val_twins_read() {
+        let dir = temp_dir("ogbench");
+        let path = dir.join("antmaze-medium-navigate-v0.npz");
+        write_ogbench(&path, 3, 11);
+        write_ogbench(&val_path(&path), 1, 11);
+        let (train, val) = read_npz_with_val(&path).unwrap();
+        assert_eq!((train.rows(), train.num_trajectories(), train.num_transitions()), (33, 3, 30));
+        assert_eq!(train.observations().row(1)[0], 29.0);
+        assert_eq!(train.qvel().unwrap().cols(), 14);
+        assert!(train.metadata.is_none() && train.goals().is_none());
+        assert_eq!(val.unwrap().num_trajectories(), 1);
+        assert!(read_metadata(&path).unwrap().is_none());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     #[test]
     fn corrupt_compressed_data_is_an_error() {
         let dir = temp_dir("corrupt");

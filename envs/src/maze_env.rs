@@ -137,17 +137,12 @@ impl MazeEnv {
         self.data.qvel()
     }
 
-    /// Number of wall geoms in the model.
+    /// Number of wall geoms in the model (the geoms the MJCF generator names `wall_<k>`).
     pub fn num_wall_geoms(&self) -> usize {
-        self.data.model().ffi().ngeom as usize - self.robot_geoms()
-    }
-
-    fn robot_geoms(&self) -> usize {
-        // floor + robot geoms
-        match self.config.robot {
-            Robot::Ant => 1 + 1 + 4 * 3,
-            Robot::Point => 1 + 1,
-        }
+        let model = self.data.model();
+        (0..model.ffi().ngeom as usize)
+            .filter(|&g| model.id_to_name(MjtObjBase::mjOBJ_GEOM, g).is_some_and(|n| n.starts_with("wall_")))
+            .count()
     }
 
     /// Sets the physics state (for open-loop replay) and starts a fresh episode clock. The goal
@@ -370,5 +365,26 @@ impl Env for MazeEnv {
         let truncated = !terminated && self.elapsed >= self.config.max_episode_steps;
         self.finished = terminated || truncated;
         Ok(Step { obs, reward: f64::from(u8::from(success)), terminated, truncated, info: self.info(success) })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::maze::builtin_maze;
+
+    #[test]
+    fn wall_geoms_are_counted_from_the_model() {
+        let maze = builtin_maze("medium").unwrap();
+        let wall_cells = (0..maze.grid.rows())
+            .flat_map(|i| (0..maze.grid.cols()).map(move |j| (i, j)))
+            .filter(|&c| !maze.grid.is_free(c))
+            .count();
+        for (layout, expected) in [(WallLayout::PerCell, wall_cells), (WallLayout::Merged, maze.grid.wall_boxes_merged().len())] {
+            for robot in [Robot::Ant, Robot::Point] {
+                let config = MazeEnvConfig { walls: layout, ..MazeEnvConfig::new(maze.clone(), robot, TaskSet::D4rl) };
+                assert_eq!(MazeEnv::new(config).unwrap().num_wall_geoms(), expected, "{layout:?} {robot:?}");
+            }
+        }
     }
 }

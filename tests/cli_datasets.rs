@@ -1,0 +1,96 @@
+//! `waymark collect` and `waymark dataset inspect|validate` end to end, through the built binary.
+
+mod common;
+use common::TempDir;
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use waymark::record::read_recording;
+
+fn waymark(data_dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_waymark"))
+        .env("WAYMARK_DATA", data_dir)
+        .args(args)
+        .output()
+        .expect("run waymark")
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("one JSON document on stdout")
+}
+
+fn stderr(out: &Output) -> String {
+    assert!(!out.status.success(), "expected a failure: {}", String::from_utf8_lossy(&out.stdout));
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+const SMALL: [&str; 4] = ["--episodes", "4", "--steps", "100"];
+
+#[test]
+fn collect_caches_inspects_records_and_validates() {
+    let tmp = TempDir::new("collect");
+    let collect = |extra: &[&str]| {
+        let mut args = vec!["collect", "antmaze-medium-play-v0", "--json"];
+        args.extend_from_slice(&SMALL);
+        args.extend_from_slice(extra);
+        json(&waymark(&tmp.0, &args))
+    };
+    let first = collect(&[]);
+    assert_eq!(first["reused"], false);
+    assert_eq!(first["transitions"], 400);
+    let path = first["path"].as_str().unwrap().to_owned();
+    assert!(path.starts_with(tmp.0.to_str().unwrap()), "{path} is in the cache");
+    assert!(Path::new(first["val_path"].as_str().unwrap()).exists());
+    assert_eq!(collect(&[])["reused"], true);
+    let again = collect(&["--force"]);
+    assert_eq!(again["reused"], false);
+
+    let rrd = tmp.0.join("d.rrd");
+    let summary = json(&waymark(&tmp.0, &["dataset", "inspect", &path, "--json", "--record", rrd.to_str().unwrap()]));
+    assert_eq!(summary["rows"], 404);
+    assert_eq!(summary["trajectories"], 4);
+    assert_eq!(summary["metadata"]["env_id"], "antmaze-medium-play-v0");
+    assert_eq!(summary["coverage"]["rows_outside"], 0);
+    assert!(summary["coverage"]["visited_cells"].as_u64().unwrap() >= 4);
+    let entities = read_recording(&rrd).unwrap();
+    for e in ["/maze/walls", "/dataset/paths", "/dataset/coverage"] {
+        assert!(entities.contains_key(e), "{e} missing: {:?}", entities.keys());
+    }
+    let text = waymark(&tmp.0, &["dataset", "inspect", &path]);
+    assert!(String::from_utf8_lossy(&text.stdout).contains("free cells visited"));
+
+    let report = json(&waymark(&tmp.0, &["dataset", "validate", &path, "--json"]));
+    assert_eq!(report["passed"], true, "{report}");
+    assert!(report["checks"].as_array().unwrap().iter().any(|c| c["name"] == "physics replays the data"));
+
+    // Ant data judged against the point-mass env: sizes do not fit, and validate says so.
+    let e = stderr(&waymark(&tmp.0, &["dataset", "validate", &path, "--env", "pointmaze-medium-v0"]));
+    assert!(e.contains("checks failed"), "{e}");
+}
+
+#[test]
+fn bad_files_and_arguments_are_clear_errors() {
+    let tmp = TempDir::new("bad-datasets");
+    let e = stderr(&waymark(&tmp.0, &["collect", "antmaze-medium-play-v0", "--kind", "diverse"]));
+    assert!(e.contains("bound to play data"), "{e}");
+    let e = stderr(&waymark(&tmp.0, &["collect", "antmaze-medium-v0"]));
+    assert!(e.contains("--kind"), "{e}");
+
+    let out = tmp.0.join("p.npz");
+    let mut args = vec!["collect", "pointmaze-medium-v0", "--kind", "diverse", "--out", out.to_str().unwrap(), "--json"];
+    args.extend_from_slice(&SMALL);
+    json(&waymark(&tmp.0, &args));
+    let bytes = std::fs::read(&out).unwrap();
+    let truncated = tmp.0.join("truncated.npz");
+    std::fs::write(&truncated, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let e = stderr(&waymark(&tmp.0, &["dataset", "inspect", truncated.to_str().unwrap()]));
+    assert!(e.contains("truncated.npz") && e.contains("not a complete .npz"), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+    let text = tmp.write("notes.txt", "hello");
+    let e = stderr(&waymark(&tmp.0, &["dataset", "validate", text.to_str().unwrap()]));
+    assert!(e.contains("unknown extension"), "{e}");
+    let e = stderr(&waymark(&tmp.0, &["dataset", "inspect", "missing.npz"]));
+    assert!(e.contains("missing.npz") && e.contains("cannot be opened"), "{e}");
+}
