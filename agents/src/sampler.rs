@@ -245,22 +245,17 @@ fn gather_next(data: &[f32], cols: usize, rows: &[u32], out: &mut Vec<f32>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use waymark_datasets::dataset::ends_from_lengths;
     use waymark_datasets::{DatasetParts, Matrix};
     use waymark_envs::rng::rng_from_seed;
 
     /// Trajectories of the given lengths; observation row `i` is `[i]`.
     fn trajectories(lengths: &[usize]) -> Dataset {
         let rows: usize = lengths.iter().sum();
-        let mut ends = vec![false; rows];
-        let mut at = 0;
-        for &len in lengths {
-            at += len;
-            ends[at - 1] = true;
-        }
         let parts = DatasetParts {
             observations: Matrix::new(rows, 1, (0..rows).map(|i| i as f32).collect()).unwrap(),
             actions: Matrix::new(rows, 1, vec![0.0; rows]).unwrap(),
-            trajectory_end: ends,
+            trajectory_end: ends_from_lengths(lengths),
             ..DatasetParts::default()
         };
         Dataset::new(parts, None).unwrap()

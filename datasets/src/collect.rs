@@ -16,7 +16,7 @@ use waymark_envs::maze::CellIdx;
 use waymark_envs::rng::{derive_seed, rng_from_seed, uniform, WaymarkRng};
 use waymark_envs::{EnvError, GaitParams, MazeEnv, MazeEnvConfig, MazeGrid, OracleNavigator};
 
-use crate::dataset::{Dataset, DatasetParts, Matrix, Metadata, Split, FORMAT_VERSION};
+use crate::dataset::{ends_from_lengths, Dataset, DatasetParts, Matrix, Metadata, Split, FORMAT_VERSION};
 use crate::error::DatasetError;
 
 /// Bumped whenever the same settings would collect different data.
@@ -159,7 +159,7 @@ fn collect_split(
         let cols = data.len() / rows.max(1);
         Matrix::new(rows, cols, data).map_err(DatasetError::Invalid)
     };
-    let trajectory_end = (0..rows).map(|i| (i + 1) % (settings.steps + 1) == 0).collect();
+    let trajectory_end = ends_from_lengths(&vec![settings.steps + 1; per_episode.len()]);
     Ok(DatasetParts {
         observations: join(|e| &e.observations)?,
         actions: join(|e| &e.actions)?,

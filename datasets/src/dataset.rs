@@ -94,6 +94,11 @@ pub struct DatasetParts {
     pub trajectory_end: Vec<bool>,
 }
 
+/// Trajectory-end flags for consecutive trajectories of the given row counts.
+pub fn ends_from_lengths(lengths: &[usize]) -> Vec<bool> {
+    lengths.iter().flat_map(|&len| (0..len).map(move |k| k + 1 == len)).collect()
+}
+
 /// An offline dataset: rows of observations and actions, cut into trajectories.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Dataset {
@@ -257,16 +262,10 @@ pub(crate) mod tests {
         let rows: usize = lengths.iter().sum();
         let obs = (0..rows).flat_map(|i| [i as f32, 10.0 * i as f32]).collect();
         let actions = (0..rows).map(|i| -(i as f32)).collect();
-        let mut ends = vec![false; rows];
-        let mut at = 0;
-        for &len in lengths {
-            at += len;
-            ends[at - 1] = true;
-        }
         let parts = DatasetParts {
             observations: Matrix::new(rows, 2, obs).unwrap(),
             actions: Matrix::new(rows, 1, actions).unwrap(),
-            trajectory_end: ends,
+            trajectory_end: ends_from_lengths(lengths),
             ..DatasetParts::default()
         };
         Dataset::new(parts, None).unwrap()
