@@ -106,7 +106,7 @@ fn check_trajectories(d: &Dataset) -> Check {
     let c = &meta.collector;
     let episodes = match meta.split {
         Split::Train => c.episodes,
-        Split::Val => c.val_episodes().max(1),
+        Split::Val => c.val_episodes(),
     };
     let passed = lengths.len() == episodes && lengths.iter().all(|&l| l == c.steps + 1);
     let detail = format!("{summary}; the collector wrote {episodes} episodes of {} rows", c.steps + 1);

@@ -19,8 +19,9 @@ use waymark_envs::{EnvError, GaitParams, MazeEnv, MazeEnvConfig, MazeGrid, Oracl
 use crate::dataset::{ends_from_lengths, Dataset, DatasetParts, Matrix, Metadata, Split, FORMAT_VERSION};
 use crate::error::DatasetError;
 
-/// Bumped whenever the same settings would collect different data.
-pub const COLLECTOR_VERSION: u32 = 1;
+/// Bumped whenever the same settings would collect different data (v2: runs of fewer than ten
+/// episodes get one validation episode of their own instead of a copy of the last one).
+pub const COLLECTOR_VERSION: u32 = 2;
 
 /// A collected goal lies this far (m, per axis, uniform) from its cell centre (OGBench's
 /// `add_noise_to_goal`); walls start 2 m from the centre, so goals stay inside their cell.
@@ -51,7 +52,7 @@ impl DatasetKind {
 #[serde(deny_unknown_fields)]
 pub struct CollectSettings {
     pub kind: DatasetKind,
-    /// Training episodes; another tenth goes to the validation split.
+    /// Training episodes; another tenth (at least one) goes to the validation split.
     pub episodes: usize,
     /// Transitions per episode: each episode stores `steps + 1` rows, the last one ending it.
     pub steps: usize,
@@ -67,9 +68,9 @@ impl CollectSettings {
         CollectSettings { kind, episodes: 1000, steps: 1000, noise: 0.2, seed, collector_version: COLLECTOR_VERSION }
     }
 
-    /// Episodes of the validation split (OGBench: a tenth of the training episodes).
+    /// Episodes of the validation split: a tenth of the training episodes (OGBench), at least one.
     pub fn val_episodes(&self) -> usize {
-        self.episodes / 10
+        (self.episodes / 10).max(1)
     }
 }
 
@@ -198,12 +199,7 @@ pub fn collect(
     let val_end = train_end + settings.val_episodes();
     let train = collect_split(config, settings, 0..train_end, progress)?;
     let train = Dataset::new(train, Some(metadata(Split::Train))).map_err(DatasetError::Invalid)?;
-    let val = if val_end > train_end {
-        collect_split(config, settings, train_end..val_end, progress)?
-    } else {
-        // Fewer than ten episodes: the validation split is the last training episode.
-        collect_split(config, settings, train_end - 1..train_end, &|| {})?
-    };
+    let val = collect_split(config, settings, train_end..val_end, progress)?;
     let val = Dataset::new(val, Some(metadata(Split::Val))).map_err(DatasetError::Invalid)?;
     Ok((train, val))
 }

@@ -37,6 +37,9 @@ pub struct Summary {
     pub action_dim: usize,
     pub memory_bytes: usize,
     pub actions: ActionStats,
+    /// Mean number of goals a trajectory walked to (from the `goals` array, when present): D4RL
+    /// episodes reach a goal, get a new one and go on.
+    pub goals_per_trajectory: Option<f64>,
     pub coverage: Option<Coverage>,
     pub metadata: Option<Metadata>,
 }
@@ -55,6 +58,7 @@ pub fn summarize(d: &Dataset, grid: Option<&MazeGrid>) -> Summary {
         action_dim: d.action_dim(),
         memory_bytes: d.memory_bytes(),
         actions: action_stats(d),
+        goals_per_trajectory: goals_per_trajectory(d),
         coverage: grid.map(|g| coverage(d, g)),
         metadata: d.metadata.clone(),
     }
@@ -76,6 +80,12 @@ fn action_stats(d: &Dataset) -> ActionStats {
     let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
     let std = sum_sq.iter().zip(&mean).map(|(s, m)| (s / n - m * m).max(0.0).sqrt()).collect();
     ActionStats { mean, std, clipped_fraction: clipped as f64 / (n * dim as f64) }
+}
+
+fn goals_per_trajectory(d: &Dataset) -> Option<f64> {
+    let goals = d.goals()?;
+    let changes = d.transition_rows().iter().filter(|&&i| goals.row(i as usize) != goals.row(i as usize + 1)).count();
+    Some((changes + d.num_trajectories()) as f64 / d.num_trajectories() as f64)
 }
 
 fn coverage(d: &Dataset, grid: &MazeGrid) -> Coverage {
@@ -135,6 +145,8 @@ mod tests {
         assert!(cov.visited_cells > 10 && cov.visited_cells <= cov.free_cells, "{cov:?}");
         // The point mass moves at full speed with noise 0.2: most values sit at the bounds.
         assert!(s.actions.clipped_fraction > 0.2, "{:?}", s.actions);
+        // In 200 steps the point mass reaches goals and is given new ones (2.5 per episode here).
+        assert!(s.goals_per_trajectory.unwrap() >= 2.0, "{:?}", s.goals_per_trajectory);
         let map = heat_map(&config.maze.grid, cov);
         assert_eq!(map.lines().count(), config.maze.grid.rows());
         assert!(map.lines().next().unwrap().chars().all(|c| c == '#'));

@@ -37,7 +37,7 @@ pub struct CollectArgs {
     /// Goals from the maze's goal cells (play) or from every free cell (diverse).
     #[arg(long, value_enum)]
     pub kind: Option<KindArg>,
-    /// Training episodes; a tenth more go to the `-val` file (D4RL size: 1000).
+    /// Training episodes; a tenth more (at least one) go to the `-val` file (D4RL size: 1000).
     #[arg(long, default_value_t = 1000)]
     pub episodes: usize,
     /// Transitions per episode (D4RL: 1000).
@@ -114,7 +114,7 @@ pub fn run(args: CollectArgs, registry: &Registry) -> Result<()> {
     if !args.force && is_reusable(&path, &args.id, &spec.config, &settings) {
         report.reused = true;
     } else {
-        let total = settings.episodes + settings.val_episodes().max(1);
+        let total = settings.episodes + settings.val_episodes();
         let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new(total as u64) };
         bar.set_style(
             ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes, {elapsed} (eta {eta})")

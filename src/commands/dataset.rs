@@ -118,6 +118,9 @@ fn print_summary(file: &Path, s: &Summary, config: Option<&MazeEnvConfig>) {
     println!("  action mean {}", fmt(&s.actions.mean));
     println!("  action std  {}", fmt(&s.actions.std));
     println!("  {:.1}% of action values at the bounds", 100.0 * s.actions.clipped_fraction);
+    if let Some(goals) = s.goals_per_trajectory {
+        println!("  {goals:.1} goals walked to per trajectory");
+    }
     if let (Some(cov), Some(config)) = (&s.coverage, config) {
         println!(
             "  coverage: {} of {} free cells visited ({} rows outside free cells); visits, log scale 1..9:",
