@@ -68,6 +68,8 @@ fn collect_caches_inspects_records_and_validates() {
     // Ant data judged against the point-mass env: sizes do not fit, and validate says so.
     let e = stderr(&waymark(&tmp.0, &["dataset", "validate", &path, "--env", "pointmaze-medium-v0"]));
     assert!(e.contains("checks failed"), "{e}");
+    let e = stderr(&waymark(&tmp.0, &["dataset", "inspect", &path, "--env", "pointmaze-medium-v0"]));
+    assert!(e.contains("observations of 29 numbers") && e.contains("observes 2"), "{e}");
 }
 
 #[test]

@@ -73,6 +73,25 @@ pub fn validate(d: &Dataset, env: Option<&MazeEnvConfig>) -> Result<CheckReport,
     Ok(CheckReport { checks })
 }
 
+/// An error naming `path` unless the dataset's observation and action sizes are those of the
+/// env `config` describes: the check every consumer of a dataset makes before using it.
+pub fn ensure_fits(path: &std::path::Path, d: &Dataset, config: &MazeEnvConfig) -> Result<(), DatasetError> {
+    let (obs, act) = (config.robot.obs_dim(), config.robot.action_dim());
+    if d.obs_dim() != obs || d.action_dim() != act {
+        return Err(DatasetError::file(
+            path,
+            format!(
+                "holds observations of {} numbers and actions of {}, but the {} {} env observes {obs} and acts with {act}",
+                d.obs_dim(),
+                d.action_dim(),
+                config.maze.name,
+                config.robot.name()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 fn xy(d: &Dataset, row: usize) -> [f64; 2] {
     let o = d.observations().row(row);
     [f64::from(o[0]), f64::from(o[1])]

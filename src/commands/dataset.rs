@@ -9,7 +9,7 @@ use clap::Subcommand;
 use serde::Serialize;
 
 use waymark::record::Recorder;
-use waymark_datasets::check::{validate, CheckReport};
+use waymark_datasets::check::{ensure_fits, validate, CheckReport};
 use waymark_datasets::summary::{heat_map, summarize, Summary};
 use waymark_datasets::{read_dataset, Dataset};
 use waymark_envs::MazeEnvConfig;
@@ -64,6 +64,9 @@ const MAX_RECORDED_TRAJECTORIES: usize = 500;
 
 fn inspect(file: &Path, env: Option<&str>, record: Option<&Path>, json: bool, registry: &Registry) -> Result<()> {
     let (dataset, config) = load(file, env, registry)?;
+    if let Some(config) = &config {
+        ensure_fits(file, &dataset, config)?;
+    }
     let grid = config.as_ref().map(|c| &c.maze.grid);
     let summary = summarize(&dataset, grid);
     if let Some(path) = record {
