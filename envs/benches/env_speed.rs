@@ -7,7 +7,8 @@
 //!    trajectories on the two models drift apart.
 //!
 //! Flags (after `--`): `--steps N` per measurement (default 20000), `--quick` (2000, for a smoke
-//! run).
+//! run), `--vector-envs N,M,...` vector-env sizes (default 1, 4 and 16 per core), `--only-vector`
+//! (section 2 alone).
 
 use std::time::Instant;
 
@@ -60,6 +61,9 @@ fn bare_steps_per_s(env: &MazeEnv, maze: &str, walls: WallLayout, actions: &[Vec
     actions.len() as f64 / t.elapsed().as_secs_f64()
 }
 
+/// Interleaved (1 thread, all threads) timing rounds per vector-env size.
+const VECTOR_ROUNDS: usize = 5;
+
 fn vector_steps_per_s(threads: usize, envs: usize, steps: usize) -> f64 {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     pool.install(|| {
@@ -74,6 +78,23 @@ fn vector_steps_per_s(threads: usize, envs: usize, steps: usize) -> f64 {
         }
         (steps * envs) as f64 / t.elapsed().as_secs_f64()
     })
+}
+
+/// Section 1: the env's step against the bare physics loop, per maze.
+fn env_vs_bare(one: &rayon::ThreadPool, acts: &[Vec<f64>], steps: usize) {
+    println!("## 1. env step vs bare 5x mj_step (one thread, {steps} steps, merged walls)\n");
+    println!("| maze | wall geoms | env steps/s | bare steps/s | ratio |");
+    println!("|---|---|---|---|---|");
+    for (maze, _) in BUILTIN_MAZES {
+        let (env_rate, bare_rate, geoms) = one.install(|| {
+            let mut env = ant_env(maze, WallLayout::Merged, steps);
+            let env_rate = env_steps_per_s(&mut env, acts);
+            env.reset(Some(0), &ResetOptions::default()).unwrap();
+            let bare_rate = bare_steps_per_s(&env, maze, WallLayout::Merged, acts);
+            (env_rate, bare_rate, env.num_wall_geoms())
+        });
+        println!("| {maze} | {geoms} | {env_rate:.0} | {bare_rate:.0} | {:.3} |", env_rate / bare_rate);
+    }
 }
 
 /// Oracle episode on `walls`; returns the torso xy path and success.
@@ -106,29 +127,45 @@ fn main() {
         steps = args.get(i + 1).and_then(|s| s.parse().ok()).expect("--steps N");
     }
     let acts = actions(steps);
-    println!("## 1. env step vs bare 5x mj_step (one thread, {steps} steps, merged walls)\n");
-    println!("| maze | wall geoms | env steps/s | bare steps/s | ratio |");
-    println!("|---|---|---|---|---|");
+    let only_vector = args.iter().any(|a| a == "--only-vector");
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    for (maze, _) in BUILTIN_MAZES {
-        let (env_rate, bare_rate, geoms) = one.install(|| {
-            let mut env = ant_env(maze, WallLayout::Merged, steps);
-            let env_rate = env_steps_per_s(&mut env, &acts);
-            env.reset(Some(0), &ResetOptions::default()).unwrap();
-            let bare_rate = bare_steps_per_s(&env, maze, WallLayout::Merged, &acts);
-            (env_rate, bare_rate, env.num_wall_geoms())
-        });
-        println!("| {maze} | {geoms} | {env_rate:.0} | {bare_rate:.0} | {:.3} |", env_rate / bare_rate);
+    if !only_vector {
+        env_vs_bare(&one, &acts, steps);
     }
 
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let envs = 4 * cores;
-    let vsteps = (steps / envs).max(100);
-    let v1 = vector_steps_per_s(1, envs, vsteps);
-    let vn = vector_steps_per_s(cores, envs, vsteps);
-    println!("\n## 2. vector env, {envs} ant envs on medium, {vsteps} lock-steps\n");
-    println!("| threads | env steps/s |\n|---|---|\n| 1 | {v1:.0} |\n| {cores} | {vn:.0} |");
-    println!("\nspeed-up on {cores} cores: {:.2}x", vn / v1);
+    let env_counts: Vec<usize> = match args.iter().position(|a| a == "--vector-envs") {
+        Some(i) => args.get(i + 1).map(|s| s.split(',').map(|n| n.parse().expect("--vector-envs N,M,...")).collect()),
+        None => None,
+    }
+    .unwrap_or_else(|| vec![cores, 4 * cores, 16 * cores]);
+    println!("\n## 2. vector env: ant envs on medium, 1 thread vs {cores}, {VECTOR_ROUNDS} interleaved rounds\n");
+    println!("The machine's speed drifts, so each round times one thread and then {cores} back to back;");
+    println!("the speed-up is the median of the rounds' ratios.\n");
+    println!("| sub-envs | lock-steps per round | 1 thread steps/s (median) | {cores} threads steps/s (median) | speed-up (median) | speed-up per round |");
+    println!("|---|---|---|---|---|---|");
+    for envs in env_counts {
+        let vsteps = (steps / 4 / envs).max(50);
+        let mut rounds = Vec::new();
+        for _ in 0..VECTOR_ROUNDS {
+            rounds.push((vector_steps_per_s(1, envs, vsteps), vector_steps_per_s(cores, envs, vsteps)));
+        }
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let ratios: Vec<f64> = rounds.iter().map(|(a, b)| b / a).collect();
+        println!(
+            "| {envs} | {vsteps} | {:.0} | {:.0} | {:.2}x | {} |",
+            median(rounds.iter().map(|r| r.0).collect()),
+            median(rounds.iter().map(|r| r.1).collect()),
+            median(ratios.clone()),
+            ratios.iter().map(|r| format!("{r:.2}")).collect::<Vec<_>>().join(" ")
+        );
+    }
+    if only_vector {
+        return;
+    }
 
     println!("\n## 3. merged walls vs one box per wall cell (one thread, {steps} steps)\n");
     println!("| maze | boxes per cell | merged | steps/s per cell | steps/s merged | speed-up | oracle paths: same success | mean / max xy gap (m) |");
