@@ -24,7 +24,7 @@ fn straight_episode(index: usize, points: usize, action_dim: usize) -> EpisodeTr
             .map(|k| (0..action_dim).map(|d| ((k + d) as f64 * 0.1).sin()).collect())
             .collect(),
         waypoints: vec![[4.0, 0.0], [8.0, 0.0]],
-        success: index % 2 == 0,
+        success: index.is_multiple_of(2),
         steps: points - 1,
         xy,
     }

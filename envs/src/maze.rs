@@ -468,12 +468,12 @@ impl MazeFile {
         if raw.episode_steps == 0 {
             return Err(setting_error("episode_steps", "episode_steps must be at least 1".into()));
         }
-        if let Some(r) = raw.success_radius {
-            if !(r.is_finite() && r > 0.0) {
-                return Err(setting_error("success_radius", format!(
-                    "success_radius must be a positive number of metres, got {r}"
-                )));
-            }
+        if let Some(r) = raw.success_radius
+            && !(r.is_finite() && r > 0.0)
+        {
+            return Err(setting_error("success_radius", format!(
+                "success_radius must be a positive number of metres, got {r}"
+            )));
         }
         Ok(MazeFile {
             name: raw.name,

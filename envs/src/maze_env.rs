@@ -317,10 +317,10 @@ impl Env for MazeEnv {
 
     fn reset(&mut self, seed: Option<u64>, options: &ResetOptions) -> Result<(Vec<f64>, Info), EnvError> {
         let n = self.num_tasks();
-        if let Some(t) = options.task {
-            if t >= n {
-                return Err(EnvError::InvalidOption(format!("task {t} does not exist; this env has {n} tasks")));
-            }
+        if let Some(t) = options.task
+            && t >= n
+        {
+            return Err(EnvError::InvalidOption(format!("task {t} does not exist; this env has {n} tasks")));
         }
         if let Some(seed) = seed {
             self.rng = rng_from_seed(seed);
