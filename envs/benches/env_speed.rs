@@ -8,7 +8,10 @@
 //!
 //! Flags (after `--`): `--steps N` per measurement (default 20000), `--quick` (2000, for a smoke
 //! run), `--vector-envs N,M,...` vector-env sizes (default 1, 4 and 16 per core), `--only-vector`
-//! (section 2 alone).
+//! (section 2 alone), `--only-env-vs-bare` (section 1 alone; for instruction counts under
+//! callgrind, which are immune to the machine's drifting speed:
+//! `valgrind --tool=callgrind --toggle-collect='*env_steps_per_s*' <bench> --steps 500 --only-env-vs-bare`,
+//! then the same with `*bare_steps_per_s*`).
 
 use std::time::Instant;
 
@@ -34,6 +37,7 @@ fn actions(steps: usize) -> Vec<Vec<f64>> {
     (0..steps).map(|_| space.sample(&mut rng)).collect()
 }
 
+#[inline(never)]
 fn env_steps_per_s(env: &mut MazeEnv, actions: &[Vec<f64>]) -> f64 {
     env.reset(Some(0), &ResetOptions::default()).unwrap();
     let t = Instant::now();
@@ -44,6 +48,7 @@ fn env_steps_per_s(env: &mut MazeEnv, actions: &[Vec<f64>]) -> f64 {
 }
 
 /// The same model and start state as `env`, stepped with raw mujoco-rs calls.
+#[inline(never)]
 fn bare_steps_per_s(env: &MazeEnv, maze: &str, walls: WallLayout, actions: &[Vec<f64>]) -> f64 {
     let model = MjModel::from_xml_string(&maze_mjcf(&builtin_maze(maze).unwrap().grid, Robot::Ant, walls)).unwrap();
     let mut data = MjData::new(&model);
@@ -61,8 +66,8 @@ fn bare_steps_per_s(env: &MazeEnv, maze: &str, walls: WallLayout, actions: &[Vec
     actions.len() as f64 / t.elapsed().as_secs_f64()
 }
 
-/// Interleaved (1 thread, all threads) timing rounds per vector-env size.
-const VECTOR_ROUNDS: usize = 5;
+/// Interleaved timing rounds of the compared loops (env vs bare, 1 thread vs all).
+const ROUNDS: usize = 5;
 
 fn vector_steps_per_s(threads: usize, envs: usize, steps: usize) -> f64 {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
@@ -82,19 +87,38 @@ fn vector_steps_per_s(threads: usize, envs: usize, steps: usize) -> f64 {
 
 /// Section 1: the env's step against the bare physics loop, per maze.
 fn env_vs_bare(one: &rayon::ThreadPool, acts: &[Vec<f64>], steps: usize) {
-    println!("## 1. env step vs bare 5x mj_step (one thread, {steps} steps, merged walls)\n");
-    println!("| maze | wall geoms | env steps/s | bare steps/s | ratio |");
-    println!("|---|---|---|---|---|");
+    let per_round = &acts[..(steps / ROUNDS).max(1)];
+    println!("## 1. env step vs bare 5x mj_step (one thread, merged walls, {ROUNDS} interleaved rounds of {} steps)\n", per_round.len());
+    println!("Each round times the env and then the bare loop from the same state; the ratio is the");
+    println!("median of the rounds' ratios (the machine's speed drifts between rounds).\n");
+    println!("| maze | wall geoms | env steps/s (median) | bare steps/s (median) | ratio (median) | ratio per round |");
+    println!("|---|---|---|---|---|---|");
     for (maze, _) in BUILTIN_MAZES {
-        let (env_rate, bare_rate, geoms) = one.install(|| {
+        let (rounds, geoms) = one.install(|| {
             let mut env = ant_env(maze, WallLayout::Merged, steps);
-            let env_rate = env_steps_per_s(&mut env, acts);
-            env.reset(Some(0), &ResetOptions::default()).unwrap();
-            let bare_rate = bare_steps_per_s(&env, maze, WallLayout::Merged, acts);
-            (env_rate, bare_rate, env.num_wall_geoms())
+            let rounds: Vec<(f64, f64)> = (0..ROUNDS)
+                .map(|_| {
+                    let env_rate = env_steps_per_s(&mut env, per_round);
+                    env.reset(Some(0), &ResetOptions::default()).unwrap();
+                    (env_rate, bare_steps_per_s(&env, maze, WallLayout::Merged, per_round))
+                })
+                .collect();
+            (rounds, env.num_wall_geoms())
         });
-        println!("| {maze} | {geoms} | {env_rate:.0} | {bare_rate:.0} | {:.3} |", env_rate / bare_rate);
+        let ratios: Vec<f64> = rounds.iter().map(|(e, b)| e / b).collect();
+        println!(
+            "| {maze} | {geoms} | {:.0} | {:.0} | {:.3} | {} |",
+            median(rounds.iter().map(|r| r.0).collect()),
+            median(rounds.iter().map(|r| r.1).collect()),
+            median(ratios.clone()),
+            ratios.iter().map(|r| format!("{r:.2}")).collect::<Vec<_>>().join(" ")
+        );
     }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }
 
 /// Oracle episode on `walls`; returns the torso xy path and success.
@@ -132,6 +156,9 @@ fn main() {
     if !only_vector {
         env_vs_bare(&one, &acts, steps);
     }
+    if args.iter().any(|a| a == "--only-env-vs-bare") {
+        return;
+    }
 
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let env_counts: Vec<usize> = match args.iter().position(|a| a == "--vector-envs") {
@@ -139,7 +166,7 @@ fn main() {
         None => None,
     }
     .unwrap_or_else(|| vec![cores, 4 * cores, 16 * cores]);
-    println!("\n## 2. vector env: ant envs on medium, 1 thread vs {cores}, {VECTOR_ROUNDS} interleaved rounds\n");
+    println!("\n## 2. vector env: ant envs on medium, 1 thread vs {cores}, {ROUNDS} interleaved rounds\n");
     println!("The machine's speed drifts, so each round times one thread and then {cores} back to back;");
     println!("the speed-up is the median of the rounds' ratios.\n");
     println!("| sub-envs | lock-steps per round | 1 thread steps/s (median) | {cores} threads steps/s (median) | speed-up (median) | speed-up per round |");
@@ -147,13 +174,9 @@ fn main() {
     for envs in env_counts {
         let vsteps = (steps / 4 / envs).max(50);
         let mut rounds = Vec::new();
-        for _ in 0..VECTOR_ROUNDS {
+        for _ in 0..ROUNDS {
             rounds.push((vector_steps_per_s(1, envs, vsteps), vector_steps_per_s(cores, envs, vsteps)));
         }
-        let median = |mut v: Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        };
         let ratios: Vec<f64> = rounds.iter().map(|(a, b)| b / a).collect();
         println!(
             "| {envs} | {vsteps} | {:.0} | {:.0} | {:.2}x | {} |",
