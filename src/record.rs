@@ -25,9 +25,9 @@
 //!
 //! Everything about an episode is sent in a handful of `send_columns`/`log_static` calls, never
 //! one call per step, so recording costs little next to the physics (rerun-io/rerun#6031: per-row
-//! scalar logging is slow). The file is written to `<name>.<pid>.tmp` next to the target and
-//! renamed on [`Recorder::finish`], so a killed run never leaves a half-written file under the
-//! final name; a recorder dropped without `finish` removes its temporary file. Logging uses no
+//! scalar logging is slow). The file is written to `<name>.tmp-<pid>` next to the target (the
+//! temporary name of every waymark writer, `fsutil::temp_path`) and renamed on
+//! [`Recorder::finish`], so a killed run never leaves a half-written file under the final name; a recorder dropped without `finish` removes its temporary file. Logging uses no
 //! per-thread time state, so episodes may be logged from several threads at once.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -42,6 +42,7 @@ use rerun::{
     ApplicationId, Boxes3D, LineStrips3D, Points3D, RecordingStream, RecordingStreamBuilder, Scalars,
     SeriesLines, TextDocument, TimeColumn, ViewCoordinates, components::FillMode, datatypes::Rgba32,
 };
+use waymark_datasets::fsutil::temp_path;
 use waymark_envs::maze::{CELL_SIZE, CellIdx, MazeGrid};
 
 /// The timeline of per-step data; step `k` is the state after `k` env steps (0 = after reset).
@@ -103,12 +104,8 @@ impl Recorder {
     pub fn create(path: &Path, app_id: &str, spec_json: &str) -> anyhow::Result<Recorder> {
         serde_json::from_str::<serde_json::Value>(spec_json)
             .context("the env spec to embed in the recording is not valid JSON")?;
-        let file_name = path
-            .file_name()
-            .with_context(|| format!("recording path {} does not name a file", path.display()))?;
-        let mut temp_name = file_name.to_os_string();
-        temp_name.push(format!(".{}.tmp", std::process::id()));
-        let temp_path = path.with_file_name(temp_name);
+        ensure!(path.file_name().is_some(), "recording path {} does not name a file", path.display());
+        let temp_path = temp_path(path);
         let app_id = ApplicationId::try_new(app_id)
             .with_context(|| format!("{app_id:?} cannot be a rerun application id"))?;
         // `enabled(true)`: the user asked for a file, so the `RERUN=off` switch must not

@@ -206,14 +206,14 @@ impl<'a> GoalSampler<'a> {
             }
         }
         let obs = d.observations();
-        gather(obs.data(), obs.cols(), &batch.rows, &mut batch.observations);
-        gather_next(obs.data(), obs.cols(), &batch.rows, &mut batch.next_observations);
-        gather(d.actions().data(), d.action_dim(), &batch.rows, &mut batch.actions);
-        gather(obs.data(), obs.cols(), &batch.value_goal_rows, &mut batch.value_goals);
-        gather(obs.data(), obs.cols(), &batch.actor_goal_rows, &mut batch.actor_goals);
-        gather(obs.data(), obs.cols(), &batch.low_goal_rows, &mut batch.low_actor_goals);
-        gather(obs.data(), obs.cols(), &batch.high_goal_rows, &mut batch.high_actor_goals);
-        gather(obs.data(), obs.cols(), &batch.high_target_rows, &mut batch.high_actor_targets);
+        gather(obs.data(), obs.cols(), &batch.rows, 0, &mut batch.observations);
+        gather(obs.data(), obs.cols(), &batch.rows, 1, &mut batch.next_observations);
+        gather(d.actions().data(), d.action_dim(), &batch.rows, 0, &mut batch.actions);
+        gather(obs.data(), obs.cols(), &batch.value_goal_rows, 0, &mut batch.value_goals);
+        gather(obs.data(), obs.cols(), &batch.actor_goal_rows, 0, &mut batch.actor_goals);
+        gather(obs.data(), obs.cols(), &batch.low_goal_rows, 0, &mut batch.low_actor_goals);
+        gather(obs.data(), obs.cols(), &batch.high_goal_rows, 0, &mut batch.high_actor_goals);
+        gather(obs.data(), obs.cols(), &batch.high_target_rows, 0, &mut batch.high_actor_targets);
         batch.rewards.clear();
         batch.masks.clear();
         for (&i, &g) in batch.rows.iter().zip(&batch.value_goal_rows) {
@@ -224,20 +224,12 @@ impl<'a> GoalSampler<'a> {
     }
 }
 
-/// Copies rows `rows` of a `cols`-wide matrix into `out` (cleared first, capacity kept).
-fn gather(data: &[f32], cols: usize, rows: &[u32], out: &mut Vec<f32>) {
+/// Copies rows `rows[k] + offset` of a `cols`-wide matrix into `out` (cleared first, capacity
+/// kept); offset 1 gathers the next observations.
+fn gather(data: &[f32], cols: usize, rows: &[u32], offset: usize, out: &mut Vec<f32>) {
     out.clear();
     for &r in rows {
-        let r = r as usize;
-        out.extend_from_slice(&data[r * cols..(r + 1) * cols]);
-    }
-}
-
-/// Copies the rows after `rows`.
-fn gather_next(data: &[f32], cols: usize, rows: &[u32], out: &mut Vec<f32>) {
-    out.clear();
-    for &r in rows {
-        let r = r as usize + 1;
+        let r = r as usize + offset;
         out.extend_from_slice(&data[r * cols..(r + 1) * cols]);
     }
 }

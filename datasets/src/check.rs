@@ -9,7 +9,7 @@
 use serde::Serialize;
 use waymark_envs::{Env, MazeEnv, MazeEnvConfig};
 
-use crate::dataset::{Dataset, Split};
+use crate::dataset::{Dataset, Matrix, Split};
 use crate::error::DatasetError;
 
 /// Largest torso displacement (m) within one step that is not a reset. The ant covers at most
@@ -66,8 +66,10 @@ pub fn validate(d: &Dataset, env: Option<&MazeEnvConfig>) -> Result<CheckReport,
         let mut env = MazeEnv::new(config.clone())?;
         checks.push(check_dims(d, &env));
         checks.push(check_free_cells(d, config));
-        if d.qpos().is_some() && d.qvel().is_some() && d.qpos().is_some_and(|q| q.cols() == env.qpos().len()) {
-            checks.push(check_replay(d, &mut env)?);
+        if let (Some(qpos), Some(qvel)) = (d.qpos(), d.qvel())
+            && qpos.cols() == env.qpos().len()
+        {
+            checks.push(check_replay(d, qpos, qvel, &mut env)?);
         }
     }
     Ok(CheckReport { checks })
@@ -167,8 +169,7 @@ fn check_free_cells(d: &Dataset, config: &MazeEnvConfig) -> Check {
     check("positions inside the maze", outside.is_empty(), detail)
 }
 
-fn check_replay(d: &Dataset, env: &mut MazeEnv) -> Result<Check, DatasetError> {
-    let (qpos, qvel) = (d.qpos().expect("checked by the caller"), d.qvel().expect("checked by the caller"));
+fn check_replay(d: &Dataset, qpos: &Matrix, qvel: &Matrix, env: &mut MazeEnv) -> Result<Check, DatasetError> {
     let rows = d.transition_rows();
     let stride = (rows.len() / REPLAYED_TRANSITIONS).max(1);
     let f64s = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<_>>();
@@ -199,7 +200,7 @@ fn check_replay(d: &Dataset, env: &mut MazeEnv) -> Result<Check, DatasetError> {
 mod tests {
     use super::*;
     use crate::collect::{collect, CollectSettings, DatasetKind};
-    use crate::dataset::{DatasetParts, Matrix};
+    use crate::dataset::DatasetParts;
     use waymark_envs::maze::builtin_maze;
     use waymark_envs::{Robot, TaskSet};
 

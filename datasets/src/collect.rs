@@ -114,14 +114,14 @@ fn collect_episode(env: &mut MazeEnv, settings: &CollectSettings, seed: u64) -> 
 
     let rows = settings.steps + 1;
     let mut out = EpisodeRows::default();
-    let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<_>>();
+    let push = |out: &mut Vec<f32>, v: &[f64]| out.extend(v.iter().map(|&x| x as f32));
     for t in 0..rows {
         let action = oracle.act(&obs, &mut rng);
-        out.observations.extend(f32s(&obs));
-        out.actions.extend(f32s(&action));
-        out.qpos.extend(f32s(env.qpos()));
-        out.qvel.extend(f32s(env.qvel()));
-        out.goals.extend(f32s(&goal));
+        push(&mut out.observations, &obs);
+        push(&mut out.actions, &action);
+        push(&mut out.qpos, env.qpos());
+        push(&mut out.qvel, env.qvel());
+        push(&mut out.goals, &goal);
         if t + 1 == rows {
             break;
         }

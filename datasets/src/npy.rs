@@ -135,14 +135,19 @@ fn parse_header_dict(header: &str) -> Result<Header, String> {
     Ok(Header { dtype, shape })
 }
 
-fn read_payload(r: &mut impl Read, header: &Header) -> Result<Vec<u8>, String> {
-    let mut bytes = vec![0u8; header.payload_bytes()];
-    read_exact(r, &mut bytes, "data")?;
-    // Anything after the data means the header lied about the shape.
+/// Anything after the data means the header lied about the shape.
+fn ensure_consumed(r: &mut impl Read, header: &Header) -> Result<(), String> {
     let mut extra = [0u8; 1];
     if r.read(&mut extra).map_err(|e| format!("cannot be read: {e}"))? != 0 {
         return Err(format!("has more data than its shape {:?} holds", header.shape));
     }
+    Ok(())
+}
+
+fn read_payload(r: &mut impl Read, header: &Header) -> Result<Vec<u8>, String> {
+    let mut bytes = vec![0u8; header.payload_bytes()];
+    read_exact(r, &mut bytes, "data")?;
+    ensure_consumed(r, header)?;
     Ok(bytes)
 }
 
@@ -159,10 +164,7 @@ pub fn read_f32(r: &mut impl Read, header: &Header) -> Result<Vec<f32>, String> 
         if cfg!(target_endian = "big") {
             data.iter_mut().for_each(|v| *v = f32::from_bits(v.to_bits().swap_bytes()));
         }
-        let mut extra = [0u8; 1];
-        if r.read(&mut extra).map_err(|e| format!("cannot be read: {e}"))? != 0 {
-            return Err(format!("has more data than its shape {:?} holds", header.shape));
-        }
+        ensure_consumed(r, header)?;
         return Ok(data);
     }
     let bytes = read_payload(r, header)?;

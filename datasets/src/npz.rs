@@ -131,11 +131,7 @@ pub fn read_npz(path: &Path) -> Result<Dataset, DatasetError> {
             ("qvel", Array::Matrix(m)) => parts.qvel = Some(m),
             ("goals", Array::Matrix(m)) => parts.goals = Some(m),
             ("terminals", Array::Flags(f)) => parts.trajectory_end = f,
-            (METADATA_KEY, Array::Text(json)) => {
-                let meta: Metadata = serde_json::from_str(&json)
-                    .map_err(|e| DatasetError::file(path, format!("has unreadable metadata: {e}")))?;
-                metadata = Some(meta);
-            }
+            (METADATA_KEY, Array::Text(json)) => metadata = Some(parse_metadata(path, &json)?),
             (key, _) => unreachable!("read_array gives {key} its own kind"),
         }
     }
@@ -154,7 +150,11 @@ pub fn read_metadata(path: &Path) -> Result<Option<Metadata>, DatasetError> {
     else {
         unreachable!("the metadata key reads as text")
     };
-    serde_json::from_str(&json).map(Some).map_err(|e| DatasetError::file(path, format!("has unreadable metadata: {e}")))
+    parse_metadata(path, &json).map(Some)
+}
+
+fn parse_metadata(path: &Path, json: &str) -> Result<Metadata, DatasetError> {
+    serde_json::from_str(json).map_err(|e| DatasetError::file(path, format!("has unreadable metadata: {e}")))
 }
 
 /// OGBench's name for the validation twin of `path`: `x.npz` -> `x-val.npz`.

@@ -106,14 +106,20 @@ fn env_vs_bare(one: &rayon::ThreadPool, acts: &[Vec<f64>], steps: usize) {
             (rounds, env.num_wall_geoms())
         });
         let ratios: Vec<f64> = rounds.iter().map(|(e, b)| e / b).collect();
-        println!(
-            "| {maze} | {geoms} | {:.0} | {:.0} | {:.3} | {} |",
-            median(rounds.iter().map(|r| r.0).collect()),
-            median(rounds.iter().map(|r| r.1).collect()),
-            median(ratios.clone()),
-            ratios.iter().map(|r| format!("{r:.2}")).collect::<Vec<_>>().join(" ")
-        );
+        println!("| {maze} | {geoms} | {} |", round_cells(&rounds, &ratios));
     }
+}
+
+/// The table cells of interleaved rounds of two loops: the median rate of each, the median of
+/// the rounds' ratios, and every round's ratio.
+fn round_cells(rounds: &[(f64, f64)], ratios: &[f64]) -> String {
+    format!(
+        "{:.0} | {:.0} | {:.3} | {}",
+        median(rounds.iter().map(|r| r.0).collect()),
+        median(rounds.iter().map(|r| r.1).collect()),
+        median(ratios.to_vec()),
+        ratios.iter().map(|r| format!("{r:.2}")).collect::<Vec<_>>().join(" ")
+    )
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -178,13 +184,7 @@ fn main() {
             rounds.push((vector_steps_per_s(1, envs, vsteps), vector_steps_per_s(cores, envs, vsteps)));
         }
         let ratios: Vec<f64> = rounds.iter().map(|(a, b)| b / a).collect();
-        println!(
-            "| {envs} | {vsteps} | {:.0} | {:.0} | {:.2}x | {} |",
-            median(rounds.iter().map(|r| r.0).collect()),
-            median(rounds.iter().map(|r| r.1).collect()),
-            median(ratios.clone()),
-            ratios.iter().map(|r| format!("{r:.2}")).collect::<Vec<_>>().join(" ")
-        );
+        println!("| {envs} | {vsteps} | {} |", round_cells(&rounds, &ratios));
     }
     if only_vector {
         return;
