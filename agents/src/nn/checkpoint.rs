@@ -1,0 +1,59 @@
+//! Named tensors in safetensors files, written atomically (temp file + rename), with a string
+//! metadata map (safetensors' `__metadata__`) for what is not a tensor.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use candle_core::{Device, Tensor};
+
+use super::NnError;
+
+fn error(path: &Path, reason: impl std::fmt::Display) -> NnError {
+    NnError::Checkpoint { path: path.display().to_string(), reason: reason.to_string() }
+}
+
+/// Writes `tensors` and `metadata` to `path`; a crash leaves the previous file intact.
+pub fn save(path: &Path, tensors: &[(String, Tensor)], metadata: &HashMap<String, String>) -> Result<(), NnError> {
+    let mut names = std::collections::HashSet::new();
+    for (name, _) in tensors {
+        if !names.insert(name) {
+            return Err(error(path, format!("tensor name {name} used twice")));
+        }
+    }
+    let views = tensors.iter().map(|(n, t)| (n.as_str(), t));
+    let bytes = safetensors::serialize(views, Some(metadata.clone())).map_err(|e| error(path, e))?;
+    waymark_datasets::fsutil::write_atomic(path, &bytes).map_err(|e| error(path, e))
+}
+
+/// Reads a file written by [`save`]: its tensors by name and its metadata. A truncated or
+/// corrupt file is an error naming the file.
+pub fn load(path: &Path) -> Result<(HashMap<String, Tensor>, HashMap<String, String>), NnError> {
+    let bytes = std::fs::read(path).map_err(|e| error(path, e))?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| error(path, format!("not a valid safetensors file ({e})")))?;
+    let metadata = header.metadata().clone().unwrap_or_default();
+    let tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu).map_err(|e| error(path, e))?;
+    Ok((tensors, metadata))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_and_truncation_is_a_clear_error() {
+        let dir = std::env::temp_dir().join(format!("waymark-ckpt-{}", std::process::id()));
+        let path = dir.join("a.safetensors");
+        let t = crate::nn::tensor(vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0], (2, 3)).unwrap();
+        let meta = HashMap::from([("step".to_string(), "7".to_string())]);
+        save(&path, &[("w".to_string(), t.clone())], &meta).unwrap();
+        let (tensors, got_meta) = load(&path).unwrap();
+        assert_eq!(tensors["w"].to_vec2::<f32>().unwrap(), t.to_vec2::<f32>().unwrap());
+        assert_eq!(got_meta, meta);
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() - 5]).unwrap();
+        let err = load(&path).unwrap_err().to_string();
+        assert!(err.contains("a.safetensors"), "{err}");
+        assert!(save(&path, &[("w".into(), t.clone()), ("w".into(), t)], &meta).is_err());
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+}
