@@ -1,0 +1,118 @@
+//! The agent plugin interface every learner implements.
+//!
+//! An agent is two things: an [`AgentConfig`], plain serde data tagged with the agent's name
+//! (`{"type": "gcbc", ...}`) and registered through `typetag`, so a run file rebuilds any agent
+//! and a crate adds an agent without editing a central list; and the [`Agent`] it builds, which
+//! updates on batches, acts, and saves and restores its tensors.
+
+use std::collections::HashMap;
+
+use candle_core::Tensor;
+use waymark_envs::rng::WaymarkRng;
+
+use crate::nn::NnError;
+use crate::preset::Preset;
+use crate::sampler::{GoalBatch, GoalSamplerConfig};
+
+/// Named scalar metrics of one update (`"actor/loss"`, `"actor/grad_norm"`, ...).
+pub type Metrics = Vec<(String, f64)>;
+
+/// Errors agents report.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error(transparent)]
+    Nn(#[from] NnError),
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// What an agent is built for: the data's dimensions and the run's seed.
+#[derive(Clone, Debug)]
+pub struct AgentContext {
+    pub obs_dim: usize,
+    /// Goals are full observations (OGBench's `info["goal"]`), so this equals `obs_dim`.
+    pub goal_dim: usize,
+    pub action_dim: usize,
+    /// Seed of the agent's weights (the training loop derives it from the run seed).
+    pub seed: u64,
+}
+
+/// An agent's settings; serialised with a `"type"` tag naming the agent.
+#[typetag::serde(tag = "type")]
+pub trait AgentConfig: std::fmt::Debug + Send + Sync {
+    /// The agent's registered name (the `"type"` tag).
+    fn name(&self) -> &'static str;
+    /// How training batches are sampled.
+    fn sampler(&self) -> GoalSamplerConfig;
+    /// Applies a preset's network sizes (the preset's `None` fields keep the agent's values).
+    fn apply_preset(&mut self, preset: &Preset);
+    fn build(&self, ctx: &AgentContext) -> Result<Box<dyn Agent>, AgentError>;
+    fn clone_box(&self) -> Box<dyn AgentConfig>;
+}
+
+impl Clone for Box<dyn AgentConfig> {
+    fn clone(&self) -> Box<dyn AgentConfig> {
+        self.clone_box()
+    }
+}
+
+/// The default config of the agent registered as `name`, e.g. `"gcbc"`. Unknown names list
+/// the registered ones.
+pub fn default_config(name: &str) -> Result<Box<dyn AgentConfig>, AgentError> {
+    config_from_json(serde_json::json!({ "type": name }))
+}
+
+/// A config from JSON with a `"type"` tag; missing fields take their defaults, unknown fields
+/// are errors.
+pub fn config_from_json(value: serde_json::Value) -> Result<Box<dyn AgentConfig>, AgentError> {
+    serde_json::from_value(value).map_err(|e| AgentError::Invalid(format!("agent config: {e}")))
+}
+
+/// A learner.
+pub trait Agent: Send {
+    /// One gradient step on `batch`; returns the step's metrics.
+    fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError>;
+    /// The training losses on `batch` without changing the agent (validation).
+    fn validate(&self, batch: &GoalBatch) -> Result<Metrics, AgentError>;
+    /// Actions for `rows` observations and goals (row-major, `obs_dim` / `goal_dim` wide);
+    /// temperature 0 acts deterministically (the evaluation protocol), noise comes from `rng`.
+    fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError>;
+    /// Every tensor needed to continue training exactly: parameters, targets, optimiser state.
+    fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError>;
+    /// Restores [`Agent::state`] output.
+    fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError>;
+}
+
+/// Rows `[a_i, b_i]` from two row-major matrices with `rows` rows: the `concat[s, g]` input of
+/// goal-conditioned networks.
+pub fn concat_rows(a: &[f32], b: &[f32], rows: usize) -> Result<Tensor, AgentError> {
+    if rows == 0 || a.len() % rows != 0 || b.len() % rows != 0 {
+        return Err(AgentError::Invalid(format!("cannot split {} and {} values into {rows} rows", a.len(), b.len())));
+    }
+    let (da, db) = (a.len() / rows, b.len() / rows);
+    let mut out = Vec::with_capacity(a.len() + b.len());
+    for (ra, rb) in a.chunks(da).zip(b.chunks(db)) {
+        out.extend_from_slice(ra);
+        out.extend_from_slice(rb);
+    }
+    Ok(crate::nn::tensor(out, (rows, da + db))?)
+}
+
+/// Restores parameter groups by name from checkpoint tensors.
+pub fn load_groups(groups: &[(String, candle_core::Var)], tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
+    for (name, var) in groups {
+        let t = tensors.get(name).ok_or_else(|| AgentError::Invalid(format!("checkpoint has no tensor {name}")))?;
+        if t.dims() != var.dims() {
+            return Err(AgentError::Invalid(format!("checkpoint tensor {name} has shape {:?}, the agent {:?}", t.dims(), var.dims())));
+        }
+        var.set(t)?;
+    }
+    Ok(())
+}
+
+/// The tensors of parameter groups, for [`Agent::state`].
+pub fn group_tensors(groups: &[(String, candle_core::Var)]) -> Vec<(String, Tensor)> {
+    groups.iter().map(|(n, v)| (n.clone(), v.as_tensor().clone())).collect()
+}

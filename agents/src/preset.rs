@@ -1,0 +1,90 @@
+//! Training budgets as data: `smoke` (seconds, for tests), `quick` (minutes per run on two
+//! cores), `paper` (the reference's 1M steps at batch 1024 with the paper's network sizes).
+//! `waymark presets show NAME` prints one; `--preset FILE.toml` reads a user's.
+
+use serde::{Deserialize, Serialize};
+
+/// One training and evaluation budget.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Preset {
+    pub name: String,
+    pub description: String,
+    /// Gradient steps.
+    pub train_steps: u64,
+    pub batch_size: usize,
+    /// Steps between metric rows (averages over the interval).
+    pub log_every: u64,
+    /// Steps between validation losses on the `-val` dataset.
+    pub validate_every: u64,
+    /// Steps between checkpoints (a killed run resumes from the last one).
+    pub checkpoint_every: u64,
+    /// Evaluation episodes per run (cycled over the env's tasks).
+    pub eval_episodes: usize,
+    /// Hidden widths of actors; `None` keeps the agent's defaults.
+    pub actor_hidden: Option<Vec<usize>>,
+    /// Hidden widths of value/critic/representation nets; `None` keeps the defaults.
+    pub value_hidden: Option<Vec<usize>>,
+    /// The dataset collected when none is given.
+    pub dataset: PresetDataset,
+}
+
+/// Size of the dataset a preset collects.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PresetDataset {
+    pub episodes: usize,
+    pub steps: usize,
+}
+
+/// The built-in presets, as TOML text (what `waymark presets show` prints).
+pub const BUILTIN: [(&str, &str); 3] = [
+    ("smoke", include_str!("../presets/smoke.toml")),
+    ("quick", include_str!("../presets/quick.toml")),
+    ("paper", include_str!("../presets/paper.toml")),
+];
+
+impl Preset {
+    /// A built-in preset by name, or a preset file (`.toml`).
+    pub fn load(name_or_path: &str) -> Result<Preset, String> {
+        let (text, origin) = match BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+            Some((_, text)) => (text.to_string(), format!("built-in preset {name_or_path}")),
+            None if name_or_path.ends_with(".toml") => {
+                (std::fs::read_to_string(name_or_path).map_err(|e| format!("{name_or_path}: {e}"))?, name_or_path.to_string())
+            }
+            None => {
+                let names: Vec<&str> = BUILTIN.iter().map(|(n, _)| *n).collect();
+                return Err(format!("unknown preset {name_or_path:?}; built-in: {}, or a .toml file", names.join(", ")));
+            }
+        };
+        let preset: Preset = toml::from_str(&text).map_err(|e| format!("{origin}: {e}"))?;
+        preset.validate().map_err(|e| format!("{origin}: {e}"))?;
+        Ok(preset)
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        for (name, v) in [("train_steps", self.train_steps), ("log_every", self.log_every), ("validate_every", self.validate_every), ("checkpoint_every", self.checkpoint_every)] {
+            if v == 0 {
+                return Err(format!("{name} must be at least 1"));
+            }
+        }
+        if self.batch_size == 0 || self.eval_episodes == 0 || self.dataset.episodes == 0 || self.dataset.steps == 0 {
+            return Err("batch_size, eval_episodes and the dataset size must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_presets_parse_and_scale_up() {
+        let [smoke, quick, paper] = ["smoke", "quick", "paper"].map(|n| Preset::load(n).unwrap());
+        assert!(smoke.train_steps < quick.train_steps && quick.train_steps < paper.train_steps);
+        assert_eq!((paper.train_steps, paper.batch_size), (1_000_000, 1024));
+        assert_eq!((paper.actor_hidden.clone(), paper.value_hidden.clone()), (None, None));
+        assert!(Preset::load("huge").unwrap_err().contains("smoke, quick, paper"));
+    }
+}
