@@ -1,10 +1,14 @@
-//! `waymark`: the command-line front end (envs, mazes, rollouts, datasets, recordings).
+//! `waymark`: the command-line front end (envs, mazes, rollouts, datasets, training, evaluation,
+//! benchmarks, recordings).
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
 mod commands;
+
+// Linked so its agents register themselves with the plugin interface.
+use waymark_baselines as _;
 
 #[derive(Parser)]
 #[command(name = "waymark", version, about = "Offline goal-conditioned navigation benchmark")]
@@ -39,6 +43,19 @@ enum Command {
         #[command(subcommand)]
         command: commands::dataset::DatasetCommand,
     },
+    /// Train an agent offline (resumes an unfinished run).
+    Train(commands::train::TrainArgs),
+    /// Evaluate a trained run in its env and report success per task.
+    Eval(commands::eval::EvalArgs),
+    /// Train and evaluate agents x envs x seeds and write the success table.
+    Bench(commands::bench::BenchArgs),
+    /// List agents, or print an agent's default config.
+    Agents { name: Option<String> },
+    /// List or show training presets.
+    Presets {
+        #[command(subcommand)]
+        command: Option<commands::agents::PresetsCommand>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -51,6 +68,11 @@ fn main() -> ExitCode {
             Command::Replay(args) => commands::replay::run(args, &registry),
             Command::Collect(args) => commands::collect::run(args, &registry),
             Command::Dataset { command } => commands::dataset::run(command, &registry),
+            Command::Train(args) => commands::train::run(args, &registry),
+            Command::Eval(args) => commands::eval::run(args, &registry),
+            Command::Bench(args) => commands::bench::run(args, &registry),
+            Command::Agents { name } => commands::agents::run_agents(name),
+            Command::Presets { command } => commands::agents::run_presets(command),
         }
     });
     match result {

@@ -49,6 +49,8 @@ use waymark_envs::maze::{CELL_SIZE, CellIdx, MazeGrid};
 pub const STEP_TIMELINE: &str = "step";
 /// The timeline of per-episode summaries, indexed by [`EpisodeTrace::index`].
 pub const EPISODE_TIMELINE: &str = "episode";
+/// Timeline of training curves: the gradient step.
+pub const TRAIN_STEP_TIMELINE: &str = "train_step";
 
 const WALL_COLOR: Rgba32 = Rgba32::from_rgb(130, 130, 140);
 const START_COLOR: Rgba32 = Rgba32::from_rgb(60, 120, 230);
@@ -281,6 +283,23 @@ impl Recorder {
             [episode_time()],
             Scalars::new([episode.steps as f64]).columns_of_unit_batches()?,
         )?;
+        Ok(())
+    }
+
+    /// Logs a whole training curve in one call: `values[k]` at training step `steps[k]`.
+    pub fn log_curve(&self, entity: &str, steps: &[i64], values: &[f64]) -> anyhow::Result<()> {
+        ensure!(steps.len() == values.len(), "curve {entity}: {} steps for {} values", steps.len(), values.len());
+        self.stream.send_columns(
+            entity,
+            [TimeColumn::new_sequence(TRAIN_STEP_TIMELINE, steps.iter().copied())],
+            Scalars::new(values.iter().copied()).columns_of_unit_batches()?,
+        )?;
+        Ok(())
+    }
+
+    /// Logs a static text document (a config, a report).
+    pub fn log_document(&self, entity: &str, text: &str) -> anyhow::Result<()> {
+        self.stream.log_static(entity, &TextDocument::new(text).with_media_type(rerun::MediaType::plain_text()))?;
         Ok(())
     }
 

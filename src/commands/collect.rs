@@ -1,7 +1,7 @@
 //! `waymark collect <id> --kind play|diverse`: D4RL-style datasets from the scripted oracle,
 //! collected on all cores, cached and written atomically.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Result};
@@ -12,7 +12,7 @@ use serde::Serialize;
 use waymark_datasets::cache::{cached_path, data_dir, is_reusable};
 use waymark_datasets::collect::{collect, CollectSettings, DatasetKind, COLLECTOR_VERSION};
 use waymark_datasets::npz::{val_path, write_npz};
-use waymark_registry::Registry;
+use waymark_registry::{EnvSpec, Registry};
 
 /// The dataset kinds, as the CLI spells them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -111,29 +111,13 @@ pub fn run(args: CollectArgs, registry: &Registry) -> Result<()> {
         steps_per_second: None,
         threads,
     };
-    if !args.force && is_reusable(&path, &args.id, &spec.config, &settings) {
-        report.reused = true;
+    if let Some(stats) = collect_or_reuse(&spec, &args.id, &settings, &path, args.force, args.json)? {
+        report.rows = Some(stats.rows);
+        report.transitions = Some(stats.transitions);
+        report.seconds = Some(stats.seconds);
+        report.steps_per_second = Some(stats.steps_per_second);
     } else {
-        let total = settings.episodes + settings.val_episodes();
-        let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new(total as u64) };
-        bar.set_style(
-            ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes, {elapsed} (eta {eta})")
-                .expect("a valid template")
-                .progress_chars("=> "),
-        );
-        bar.set_message(format!("collecting {} {}", args.id, kind.name()));
-        let start = Instant::now();
-        let (train, val) = collect(&args.id, &spec.config, &settings, &|| bar.inc(1))?;
-        let seconds = start.elapsed().as_secs_f64();
-        bar.finish_and_clear();
-        // The validation twin first: a finished training file implies a finished pair.
-        write_npz(&report.val_path, &val)?;
-        write_npz(&path, &train)?;
-        let steps = (train.num_transitions() + val.num_transitions()) as f64;
-        report.rows = Some(train.rows());
-        report.transitions = Some(train.num_transitions());
-        report.seconds = Some(seconds);
-        report.steps_per_second = Some(steps / seconds);
+        report.reused = true;
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -151,4 +135,44 @@ pub fn run(args: CollectArgs, registry: &Registry) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// What a fresh collection produced.
+pub struct CollectStats {
+    pub rows: usize,
+    pub transitions: usize,
+    pub seconds: f64,
+    pub steps_per_second: f64,
+}
+
+/// Collects `settings` for `id` into `path` (and its `-val` twin) unless a finished file with
+/// the same env, settings and collector is there already (`None` then), or `force`.
+pub fn collect_or_reuse(
+    spec: &EnvSpec,
+    id: &str,
+    settings: &CollectSettings,
+    path: &Path,
+    force: bool,
+    quiet: bool,
+) -> Result<Option<CollectStats>> {
+    if !force && is_reusable(path, id, &spec.config, settings) {
+        return Ok(None);
+    }
+    let total = settings.episodes + settings.val_episodes();
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(total as u64) };
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes, {elapsed} (eta {eta})")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!("collecting {id} {}", settings.kind.name()));
+    let start = Instant::now();
+    let (train, val) = collect(id, &spec.config, settings, &|| bar.inc(1))?;
+    let seconds = start.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    // The validation twin first: a finished training file implies a finished pair.
+    write_npz(&val_path(path), &val)?;
+    write_npz(path, &train)?;
+    let steps = (train.num_transitions() + val.num_transitions()) as f64;
+    Ok(Some(CollectStats { rows: train.rows(), transitions: train.num_transitions(), seconds, steps_per_second: steps / seconds }))
 }

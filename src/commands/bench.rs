@@ -1,0 +1,147 @@
+//! `waymark bench --agents a,b --envs x,y --seeds 0..8 --preset P --out DIR [--shard I/N]`: trains
+//! and evaluates every (agent, env, seed) cell under one protocol and writes the paper-style
+//! table; `waymark bench merge DIR...` joins the cells of shards. The bookkeeping (plan,
+//! shards, cell files, table) is `waymark::matrix`; this module runs cells.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Result;
+use clap::{Args, Subcommand};
+
+use waymark::matrix::{self, load_table, merge, parse_list, parse_seeds, write_cell, write_table, CellResult, Plan, Shard};
+use waymark_registry::Registry;
+
+use super::eval::{evaluate, EvalArgs};
+use super::train::{train, TrainArgs};
+
+#[derive(Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    pub command: Option<BenchCommand>,
+    #[command(flatten)]
+    pub run: BenchRunArgs,
+}
+
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// Join the cells of shard out dirs (or of one shared dir) and write the table.
+    Merge {
+        /// Out dirs of the shards; one dir when they all wrote into it.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Where the merged cells and table go (default: the first dir).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+#[derive(Args)]
+pub struct BenchRunArgs {
+    /// Agents, comma-separated (see `waymark agents`).
+    #[arg(long)]
+    pub agents: Option<String>,
+    /// Env ids, comma-separated (`-play`/`-diverse` ids, whose datasets are collected once).
+    #[arg(long)]
+    pub envs: Option<String>,
+    /// Seeds: `0..8`, `0..=7`, `3` or `0,2,5`.
+    #[arg(long, default_value = "0..3")]
+    pub seeds: String,
+    #[arg(long, default_value = "quick")]
+    pub preset: String,
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Run only shard I of N (0-based); defaults from Slurm's job-array variables.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+}
+
+pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
+    if let Some(BenchCommand::Merge { dirs, out }) = args.command {
+        let out = out.unwrap_or_else(|| dirs[0].clone());
+        let table = merge(&dirs, &out)?;
+        write_table(&out, &table)?;
+        print!("{}", table.to_markdown());
+        println!("wrote {}/table.{{md,csv,json}}", out.display());
+        return Ok(());
+    }
+    let a = args.run;
+    let (Some(agents), Some(envs), Some(out)) = (a.agents, a.envs, a.out) else {
+        anyhow::bail!("waymark bench needs --agents, --envs and --out (or the merge subcommand)")
+    };
+    let plan = Plan::new(parse_list(&agents)?, parse_list(&envs)?, parse_seeds(&a.seeds)?, a.preset.clone())?;
+    for env in &plan.envs {
+        registry.spec(env)?;
+    }
+    plan.save_or_check(&out)?;
+    let shard = match &a.shard {
+        Some(s) => Shard::parse(s)?,
+        None => Shard::from_env()?.unwrap_or(Shard::ALL),
+    };
+    let cells = plan.shard_cells(shard);
+    println!("bench: {} of {} cells in shard {shard}, preset {}, out {}", cells.len(), plan.cells().len(), plan.preset, out.display());
+    for (n, cell) in cells.iter().enumerate() {
+        if matrix::is_finished(&out, cell, &plan.preset)? {
+            println!("[{}/{}] {cell}: finished, skipped", n + 1, cells.len());
+            continue;
+        }
+        let run_dir = out.join("runs").join(cell.file_name().trim_end_matches(".json"));
+        let train_args = TrainArgs {
+            agent: cell.agent.clone(),
+            env: cell.env.clone(),
+            dataset: None,
+            preset: plan.preset.clone(),
+            seed: cell.seed,
+            out: run_dir.clone(),
+            json: true,
+        };
+        let started = Instant::now();
+        let trained = train(&train_args, registry, true)?;
+        let train_seconds = started.elapsed().as_secs_f64();
+        let eval_args = EvalArgs { run: run_dir.clone(), episodes: None, env: None, seed: 0, record: None, json: true };
+        let (report, _) = evaluate(&eval_args, registry)?;
+        let result = CellResult {
+            agent: cell.agent.clone(),
+            env: cell.env.clone(),
+            seed: cell.seed,
+            preset: plan.preset.clone(),
+            success_rate: report.success_rate,
+            per_task_success: report.per_task_success,
+            episodes: report.episodes,
+            train_steps: trained.steps as usize,
+            train_seconds,
+            eval_seconds: report.seconds,
+            run_dir: run_dir.display().to_string(),
+            commit: git_commit(),
+        };
+        write_cell(&out, &result)?;
+        println!(
+            "[{}/{}] {cell}: success {:.1}% ({} episodes), trained {} steps in {:.0} s",
+            n + 1,
+            cells.len(),
+            100.0 * result.success_rate,
+            result.episodes,
+            result.train_steps,
+            train_seconds
+        );
+    }
+    let table = load_table(&out)?;
+    if shard.count == 1 {
+        // Only an unsharded bench writes the table; shards leave it to `merge` so they never
+        // race on one file.
+        write_table(&out, &table)?;
+        print!("{}", table.to_markdown());
+        println!("wrote {}/table.{{md,csv,json}}", out.display());
+    } else {
+        let (done, total) = table.progress();
+        println!("shard {shard} done; {done} of {total} cells finished; when all are, run `waymark bench merge {}`", out.display());
+    }
+    Ok(())
+}
+
+/// The commit the binary runs from, when run inside a git checkout.
+fn git_commit() -> Option<String> {
+    let out = std::process::Command::new("git").args(["rev-parse", "--short", "HEAD"]).output().ok()?;
+    out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+}

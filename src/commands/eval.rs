@@ -1,0 +1,228 @@
+//! `waymark eval RUN [--episodes N] [--record out.rrd]`: evaluates a trained run under the
+//! shared protocol (reference §2.5, §2.8): deterministic actions (temperature 0), the goal given
+//! as a full observation of the robot at the goal, success = reaching the goal within the
+//! success radius before the time limit, episode k on task k mod (number of tasks).
+//!
+//! Episodes run on a batch of envs stepped in parallel; the agent acts for all running envs in
+//! one batched forward pass per step.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use waymark::record::{EpisodeTrace, Recorder};
+use waymark_agents::Agent;
+use waymark_datasets::fsutil::write_atomic;
+use waymark_envs::rng::{derive_seed, rng_from_seed};
+use waymark_envs::{Env, MazeEnv, ResetOptions, Robot};
+use waymark_registry::{EnvSpec, Registry};
+
+use super::train::{load_agent, RunFile};
+
+/// Envs stepped together; more only adds memory once both cores are busy.
+const MAX_PARALLEL_ENVS: usize = 64;
+
+#[derive(Args, Clone)]
+pub struct EvalArgs {
+    /// A run directory written by `waymark train`.
+    pub run: PathBuf,
+    /// Episodes (default: the run's preset).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Evaluate on this env instead of the one trained on (same maze and robot dimensions).
+    #[arg(long)]
+    pub env: Option<String>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write the episodes to this rerun recording (over the maze).
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// What evaluation reports (also written to `RUN/eval.json`).
+#[derive(Debug, Serialize)]
+pub struct EvalReport {
+    pub run: PathBuf,
+    pub agent: String,
+    pub env: String,
+    pub checkpoint_step: u64,
+    pub episodes: usize,
+    pub successes: usize,
+    pub success_rate: f64,
+    /// Success rate of each task, in task order.
+    pub per_task_success: Vec<f64>,
+    pub seconds: f64,
+}
+
+pub fn run(args: EvalArgs, registry: &Registry) -> Result<()> {
+    let (report, _) = evaluate(&args, registry)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "{} on {} (checkpoint step {}): success {:.1}% ({}/{}) in {:.1} s",
+            report.agent,
+            report.env,
+            report.checkpoint_step,
+            100.0 * report.success_rate,
+            report.successes,
+            report.episodes,
+            report.seconds
+        );
+        if report.per_task_success.len() > 1 {
+            let tasks: Vec<String> = report.per_task_success.iter().enumerate().map(|(t, s)| format!("{t}:{:.0}%", 100.0 * s)).collect();
+            println!("per task: {}", tasks.join(" "));
+        }
+        if let Some(path) = &args.record {
+            println!("recording: {} (open with `rerun {}`)", path.display(), path.display());
+        }
+    }
+    Ok(())
+}
+
+/// Evaluates the run's last checkpoint; returns the report and the episode traces.
+pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec<EpisodeTrace>)> {
+    let run = RunFile::load(&args.run)?;
+    let env_id = args.env.clone().unwrap_or_else(|| run.env.clone());
+    let spec = registry.spec(&env_id)?;
+    let probe = spec.make().with_context(|| format!("cannot build {env_id}"))?;
+    let obs_dim = probe.observation_space().dim();
+    let action_dim = probe.action_space().dim();
+    let ctx = waymark_agents::AgentContext { obs_dim, goal_dim: obs_dim, action_dim, seed: 0 };
+    // A checkpoint for other dimensions fails to load with the mismatching tensor named.
+    let (agent, step) = load_agent(&run, &args.run, &ctx)?;
+    anyhow::ensure!(step > 0, "{} has no checkpoint yet: train it first", args.run.display());
+    let episodes = args.episodes.unwrap_or(run.preset.eval_episodes);
+    anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+    let started = Instant::now();
+    let traces = run_episodes(&spec, agent.as_ref(), episodes, args.seed)?;
+    let seconds = started.elapsed().as_secs_f64();
+    let num_tasks = probe.num_tasks();
+    let per_task_success = (0..num_tasks.min(episodes))
+        .map(|task| {
+            let of_task: Vec<_> = traces.iter().filter(|t| t.task == task).collect();
+            of_task.iter().filter(|t| t.success).count() as f64 / of_task.len() as f64
+        })
+        .collect();
+    let successes = traces.iter().filter(|t| t.success).count();
+    let report = EvalReport {
+        run: args.run.clone(),
+        agent: run.agent.name().to_string(),
+        env: env_id,
+        checkpoint_step: step,
+        episodes,
+        successes,
+        success_rate: successes as f64 / episodes as f64,
+        per_task_success,
+        seconds,
+    };
+    write_atomic(&args.run.join("eval.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    if let Some(path) = &args.record {
+        let spec_json = serde_json::to_string_pretty(&spec)?;
+        let recorder = Recorder::create(path, "waymark-eval", &spec_json)?;
+        recorder.log_document("run/config", &serde_json::to_string_pretty(&run)?)?;
+        recorder.log_document("eval/report", &serde_json::to_string_pretty(&report)?)?;
+        recorder.log_maze(probe.grid())?;
+        for trace in &traces {
+            recorder.log_episode(trace)?;
+        }
+        recorder.finish()?;
+    }
+    Ok((report, traces))
+}
+
+/// One env slot of the batch: the episode it runs and what it has seen.
+struct Slot {
+    env: MazeEnv,
+    obs: Vec<f64>,
+    goal: Vec<f32>,
+    trace: EpisodeTrace,
+}
+
+fn start_episode(env: &mut MazeEnv, k: usize, seed: u64) -> Result<(Vec<f64>, Vec<f32>, EpisodeTrace)> {
+    let num_tasks = env.num_tasks();
+    let (obs, info) = env.reset(Some(derive_seed(seed, k as u64)), &ResetOptions { task: Some(k % num_tasks) })?;
+    let ant = env.robot() == Robot::Ant;
+    let trace = EpisodeTrace {
+        index: k,
+        task: info.task,
+        start_xy: env.xy(),
+        goal_xy: info.goal_xy,
+        xy: vec![env.xy()],
+        torso_z: if ant { vec![obs[2]] } else { Vec::new() },
+        actions: Vec::new(),
+        waypoints: Vec::new(),
+        success: info.success,
+        steps: 0,
+    };
+    Ok((obs, info.goal_obs.iter().map(|v| *v as f32).collect(), trace))
+}
+
+/// Runs `episodes` episodes at temperature 0, in index order of their results.
+pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u64) -> Result<Vec<EpisodeTrace>> {
+    let width = episodes.min(MAX_PARALLEL_ENVS);
+    let mut slots: Vec<Option<Slot>> = Vec::with_capacity(width);
+    for k in 0..width {
+        let mut env = spec.make()?;
+        let (obs, goal, trace) = start_episode(&mut env, k, seed)?;
+        slots.push(Some(Slot { env, obs, goal, trace }));
+    }
+    let mut next = width;
+    let mut finished = Vec::with_capacity(episodes);
+    // Temperature 0 draws no noise; the RNG is only part of the interface.
+    let mut rng = rng_from_seed(seed);
+    while slots.iter().any(Option::is_some) {
+        let active: Vec<usize> = (0..slots.len()).filter(|&i| slots[i].is_some()).collect();
+        let mut observations = Vec::new();
+        let mut goals = Vec::new();
+        for &i in &active {
+            let slot = slots[i].as_ref().expect("active");
+            observations.extend(slot.obs.iter().map(|v| *v as f32));
+            goals.extend_from_slice(&slot.goal);
+        }
+        let actions = agent.act(&observations, &goals, active.len(), 0.0, &mut rng)?;
+        let mut stepping: Vec<(&mut Slot, Vec<f64>)> = Vec::with_capacity(active.len());
+        for (slot, action) in slots.iter_mut().filter_map(Option::as_mut).zip(actions) {
+            stepping.push((slot, action.into_iter().map(f64::from).collect()));
+        }
+        let done: Vec<bool> = stepping
+            .into_par_iter()
+            .map(|(slot, action)| -> Result<bool> {
+                let step = slot.env.step(&action)?;
+                slot.trace.xy.push(slot.env.xy());
+                if slot.env.robot() == Robot::Ant {
+                    slot.trace.torso_z.push(step.obs[2]);
+                }
+                slot.trace.actions.push(action);
+                slot.trace.steps += 1;
+                slot.trace.success = step.terminated;
+                let done = step.done();
+                slot.obs = step.obs;
+                Ok(done)
+            })
+            .collect::<Result<_>>()?;
+        for (&i, done) in active.iter().zip(done) {
+            if !done {
+                continue;
+            }
+            let slot = slots[i].as_mut().expect("active");
+            if next < episodes {
+                let (obs, goal, trace) = start_episode(&mut slot.env, next, seed)?;
+                next += 1;
+                slot.obs = obs;
+                slot.goal = goal;
+                finished.push(std::mem::replace(&mut slot.trace, trace));
+            } else {
+                finished.push(slots[i].take().expect("active").trace);
+            }
+        }
+    }
+    finished.sort_by_key(|t| t.index);
+    Ok(finished)
+}

@@ -1,0 +1,343 @@
+//! `waymark train <agent> --env <id> [--dataset F] [--preset P] [--seed S] --out RUN`: trains an
+//! agent offline with periodic checkpoints and validation losses, and resumes from the last
+//! checkpoint when `RUN` holds an unfinished run.
+//!
+//! A run directory holds `run.json` (agent config, env, dataset, preset, seed: enough to
+//! rebuild everything), `checkpoints/step-N.safetensors` (every tensor needed to continue,
+//! the last two kept), `metrics.jsonl` (one row per logging interval and per validation) and,
+//! once training ends, `train.rrd` (the curves in rerun). Batches are drawn from an RNG seeded
+//! by (run seed, step), so a resumed run continues exactly where the killed one stood.
+
+use std::collections::{BTreeMap, HashMap};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+
+use waymark::record::Recorder;
+use waymark_agents::agent::{config_from_json, default_config};
+use waymark_agents::nn::checkpoint;
+use waymark_agents::{Agent, AgentConfig, AgentContext, GoalBatch, GoalSampler, Preset};
+use waymark_datasets::cache::{cached_path, data_dir};
+use waymark_datasets::collect::{CollectSettings, COLLECTOR_VERSION};
+use waymark_datasets::fsutil::write_atomic;
+use waymark_datasets::npz::val_path;
+use waymark_datasets::{read_npz_with_val, Dataset};
+use waymark_envs::rng::{derive_seed, rng_from_seed};
+use waymark_registry::Registry;
+
+use super::collect::collect_or_reuse;
+
+#[derive(Args, Clone)]
+pub struct TrainArgs {
+    /// Agent name (see `waymark agents`), or a `.json` config file with a `"type"` field.
+    pub agent: String,
+    /// Environment id; a `-play`/`-diverse` id also names the dataset to collect.
+    #[arg(long)]
+    pub env: String,
+    /// Train on this `.npz` file (its `-val` twin gives the validation loss) instead of
+    /// collecting the preset's dataset.
+    #[arg(long, value_name = "FILE")]
+    pub dataset: Option<PathBuf>,
+    /// Budget: smoke, quick, paper, or a preset `.toml` file (`waymark presets show NAME`).
+    #[arg(long, default_value = "quick")]
+    pub preset: String,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Run directory; an unfinished run there is resumed.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Print the final report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Everything that defines a run, stored as `run.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RunFile {
+    pub agent: Box<dyn AgentConfig>,
+    pub env: String,
+    pub dataset: PathBuf,
+    pub preset: Preset,
+    pub seed: u64,
+    pub waymark_version: String,
+}
+
+impl RunFile {
+    pub fn load(dir: &Path) -> Result<RunFile> {
+        let path = dir.join("run.json");
+        let text = std::fs::read_to_string(&path).with_context(|| format!("{} is not a run directory (no run.json)", dir.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("{}: not a valid run file", path.display()))
+    }
+}
+
+/// What training reports.
+#[derive(Debug, Serialize)]
+pub struct TrainReport {
+    pub run: PathBuf,
+    pub agent: String,
+    pub env: String,
+    pub steps: u64,
+    /// The step training resumed from (0 for a fresh run).
+    pub resumed_from: u64,
+    pub seconds: f64,
+    pub steps_per_second: f64,
+    pub final_metrics: BTreeMap<String, f64>,
+    pub final_validation: BTreeMap<String, f64>,
+}
+
+pub fn run(args: TrainArgs, registry: &Registry) -> Result<()> {
+    let json = args.json;
+    let report = train(&args, registry, !json)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        let loss = |m: &BTreeMap<String, f64>| m.iter().map(|(k, v)| format!("{k} {v:.4}")).collect::<Vec<_>>().join(", ");
+        println!(
+            "trained {} on {} for {} steps ({:.0} steps/s{}): {}",
+            report.agent,
+            report.env,
+            report.steps,
+            report.steps_per_second,
+            if report.resumed_from > 0 { format!(", resumed from step {}", report.resumed_from) } else { String::new() },
+            loss(&report.final_metrics)
+        );
+        println!("validation: {}", loss(&report.final_validation));
+        println!("run: {} (next: waymark eval {})", report.run.display(), report.run.display());
+    }
+    Ok(())
+}
+
+fn agent_config(arg: &str) -> Result<Box<dyn AgentConfig>> {
+    if arg.ends_with(".json") {
+        let text = std::fs::read_to_string(arg).with_context(|| format!("reading agent config {arg}"))?;
+        let value: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{arg}: not JSON"))?;
+        return Ok(config_from_json(value)?);
+    }
+    Ok(default_config(arg)?)
+}
+
+/// The run file for `args`: a new one, or the existing one when it matches.
+fn prepare_run(args: &TrainArgs, registry: &Registry, quiet: bool) -> Result<RunFile> {
+    let preset = Preset::load(&args.preset).map_err(anyhow::Error::msg)?;
+    let mut agent = agent_config(&args.agent)?;
+    agent.apply_preset(&preset);
+    let spec = registry.spec(&args.env)?;
+    let dataset = match &args.dataset {
+        Some(path) => path.clone(),
+        None => {
+            let Some(kind) = spec.dataset else {
+                bail!("{} names no dataset; pass --dataset FILE or use a -play/-diverse id", args.env)
+            };
+            let settings = CollectSettings {
+                kind,
+                episodes: preset.dataset.episodes,
+                steps: preset.dataset.steps,
+                noise: 0.2,
+                seed: 0,
+                collector_version: COLLECTOR_VERSION,
+            };
+            let path = cached_path(&data_dir()?, &args.env, &settings);
+            collect_or_reuse(&spec, &args.env, &settings, &path, false, quiet)?;
+            path
+        }
+    };
+    let run = RunFile { agent, env: args.env.clone(), dataset, preset, seed: args.seed, waymark_version: env!("CARGO_PKG_VERSION").into() };
+    let run_json = args.out.join("run.json");
+    if run_json.exists() {
+        let existing = RunFile::load(&args.out)?;
+        let same = serde_json::to_value(&existing)? == serde_json::to_value(&run)?;
+        if !same {
+            bail!("{} holds a different run (agent, env, dataset, preset or seed differ); choose another --out", args.out.display());
+        }
+    } else {
+        write_atomic(&run_json, serde_json::to_string_pretty(&run)?.as_bytes())?;
+    }
+    Ok(run)
+}
+
+fn checkpoint_dir(run: &Path) -> PathBuf {
+    run.join("checkpoints")
+}
+
+fn checkpoint_path(run: &Path, step: u64) -> PathBuf {
+    checkpoint_dir(run).join(format!("step-{step:09}.safetensors"))
+}
+
+/// Steps of the finished checkpoints in `run`, ascending.
+pub fn checkpoints(run: &Path) -> Result<Vec<u64>> {
+    let dir = checkpoint_dir(run);
+    if !dir.exists() {
+        return Ok(Vec::new());
+    }
+    let mut steps = Vec::new();
+    for entry in std::fs::read_dir(&dir)? {
+        let name = entry?.file_name().to_string_lossy().into_owned();
+        if let Some(step) = name.strip_prefix("step-").and_then(|n| n.strip_suffix(".safetensors")).and_then(|n| n.parse().ok()) {
+            steps.push(step);
+        }
+    }
+    steps.sort_unstable();
+    Ok(steps)
+}
+
+/// The agent of `run` with the state of its last checkpoint, and that checkpoint's step.
+pub fn load_agent(run: &RunFile, dir: &Path, ctx: &AgentContext) -> Result<(Box<dyn Agent>, u64)> {
+    let mut agent = run.agent.build(ctx)?;
+    let Some(&step) = checkpoints(dir)?.last() else { return Ok((agent, 0)) };
+    let (tensors, meta) = checkpoint::load(&checkpoint_path(dir, step))?;
+    agent.load_state(&tensors).with_context(|| format!("restoring checkpoint step {step} of {}", dir.display()))?;
+    let stored: u64 = meta.get("step").and_then(|s| s.parse().ok()).context("checkpoint without a step")?;
+    anyhow::ensure!(stored == step, "checkpoint file step-{step} says it is step {stored}");
+    Ok((agent, step))
+}
+
+fn save_checkpoint(dir: &Path, agent: &dyn Agent, name: &str, step: u64) -> Result<()> {
+    let meta = HashMap::from([("step".to_string(), step.to_string()), ("agent".to_string(), name.to_string())]);
+    checkpoint::save(&checkpoint_path(dir, step), &agent.state()?, &meta)?;
+    // Keep the last two: the newest, and one more in case the newest is on a failing disk.
+    let steps = checkpoints(dir)?;
+    for old in steps.iter().rev().skip(2) {
+        std::fs::remove_file(checkpoint_path(dir, *old))?;
+    }
+    Ok(())
+}
+
+/// One row of `metrics.jsonl`.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct MetricsRow {
+    pub step: u64,
+    /// `train` (means over the interval) or `val` (one validation batch).
+    pub split: String,
+    pub metrics: BTreeMap<String, f64>,
+}
+
+/// Drops rows past `step` (written after the checkpoint a resumed run restarts from).
+fn truncate_metrics(path: &Path, step: u64) -> Result<Vec<MetricsRow>> {
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text = std::fs::read_to_string(path)?;
+    let rows: Vec<MetricsRow> = text
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .filter_map(|l| serde_json::from_str::<MetricsRow>(l).ok()) // a torn last line is dropped
+        .filter(|r| r.step <= step)
+        .collect();
+    let mut out = String::new();
+    for r in &rows {
+        out.push_str(&serde_json::to_string(r)?);
+        out.push('\n');
+    }
+    write_atomic(path, out.as_bytes())?;
+    Ok(rows)
+}
+
+/// Dimensions the agent is built for.
+pub fn agent_context(data: &Dataset, seed: u64) -> AgentContext {
+    AgentContext { obs_dim: data.obs_dim(), goal_dim: data.obs_dim(), action_dim: data.action_dim(), seed: derive_seed(seed, 0) }
+}
+
+/// Trains (or resumes) the run described by `args`.
+pub fn train(args: &TrainArgs, registry: &Registry, show_progress: bool) -> Result<TrainReport> {
+    let run = prepare_run(args, registry, !show_progress)?;
+    let dir = args.out.as_path();
+    let (train_data, val_data) =
+        read_npz_with_val(&run.dataset).with_context(|| format!("loading {} (and {})", run.dataset.display(), val_path(&run.dataset).display()))?;
+    let val_data = val_data.with_context(|| format!("{} has no -val twin for the validation loss", run.dataset.display()))?;
+    let ctx = agent_context(&train_data, run.seed);
+    let (mut agent, start_step) = load_agent(&run, dir, &ctx)?;
+    let sampler = GoalSampler::new(&train_data, run.agent.sampler()).map_err(anyhow::Error::msg)?;
+    let val_sampler = GoalSampler::new(&val_data, run.agent.sampler()).map_err(anyhow::Error::msg)?;
+    let preset = &run.preset;
+    let metrics_path = dir.join("metrics.jsonl");
+    let mut rows = truncate_metrics(&metrics_path, start_step)?;
+    let mut metrics_file = std::fs::OpenOptions::new().create(true).append(true).open(&metrics_path)?;
+    let batch_seed = derive_seed(run.seed, 1);
+    let val_seed = derive_seed(run.seed, 2);
+
+    let bar = if show_progress { ProgressBar::new(preset.train_steps) } else { ProgressBar::hidden() };
+    bar.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} steps, {per_sec}, eta {eta}").expect("template").progress_chars("=> "));
+    bar.set_message(format!("training {}", run.agent.name()));
+    bar.set_position(start_step);
+
+    let mut batch = GoalBatch::default();
+    let mut sums: BTreeMap<String, f64> = BTreeMap::new();
+    let mut count = 0u64;
+    let started = Instant::now();
+    let mut interval_start = Instant::now();
+    let mut last_train = BTreeMap::new();
+    let mut last_val = BTreeMap::new();
+    for step in start_step..preset.train_steps {
+        sampler.sample(preset.batch_size, &mut rng_from_seed(derive_seed(batch_seed, step)), &mut batch);
+        let metrics = agent.update(&batch).with_context(|| format!("update at step {}", step + 1))?;
+        for (k, v) in metrics {
+            *sums.entry(k).or_default() += v;
+        }
+        count += 1;
+        let done = step + 1;
+        bar.inc(1);
+        let mut new_rows = Vec::new();
+        if done % preset.log_every == 0 || done == preset.train_steps {
+            let mut means: BTreeMap<String, f64> = sums.iter().map(|(k, v)| (k.clone(), v / count as f64)).collect();
+            means.insert("steps_per_second".into(), count as f64 / interval_start.elapsed().as_secs_f64());
+            last_train = means.clone();
+            new_rows.push(MetricsRow { step: done, split: "train".into(), metrics: means });
+            sums.clear();
+            count = 0;
+            interval_start = Instant::now();
+        }
+        if done % preset.validate_every == 0 || done == preset.train_steps {
+            val_sampler.sample(preset.batch_size, &mut rng_from_seed(derive_seed(val_seed, done)), &mut batch);
+            let metrics: BTreeMap<String, f64> = agent.validate(&batch)?.into_iter().collect();
+            last_val = metrics.clone();
+            new_rows.push(MetricsRow { step: done, split: "val".into(), metrics });
+        }
+        for row in new_rows {
+            writeln!(metrics_file, "{}", serde_json::to_string(&row)?)?;
+            rows.push(row);
+        }
+        if done % preset.checkpoint_every == 0 || done == preset.train_steps {
+            metrics_file.flush()?;
+            save_checkpoint(dir, agent.as_ref(), run.agent.name(), done)?;
+        }
+    }
+    bar.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+    let trained = preset.train_steps.saturating_sub(start_step);
+    write_curves(dir, &run, &rows)?;
+    Ok(TrainReport {
+        run: dir.to_path_buf(),
+        agent: run.agent.name().to_string(),
+        env: run.env.clone(),
+        steps: preset.train_steps,
+        resumed_from: start_step,
+        seconds,
+        steps_per_second: if seconds > 0.0 { trained as f64 / seconds } else { 0.0 },
+        final_metrics: last_train,
+        final_validation: last_val,
+    })
+}
+
+/// `train.rrd`: every metric as a curve over the training step, sent in one batch per curve.
+fn write_curves(dir: &Path, run: &RunFile, rows: &[MetricsRow]) -> Result<()> {
+    let run_json = serde_json::to_string_pretty(run)?;
+    let recorder = Recorder::create(&dir.join("train.rrd"), "waymark-train", &run_json)?;
+    recorder.log_document("run/config", &run_json)?;
+    let mut curves: BTreeMap<String, (Vec<i64>, Vec<f64>)> = BTreeMap::new();
+    for row in rows {
+        for (k, v) in &row.metrics {
+            let curve = curves.entry(format!("{}/{k}", row.split)).or_default();
+            curve.0.push(row.step as i64);
+            curve.1.push(*v);
+        }
+    }
+    for (name, (steps, values)) in &curves {
+        recorder.log_curve(&format!("curves/{name}"), steps, values)?;
+    }
+    recorder.finish()
+}
