@@ -1,0 +1,175 @@
+//! `waymark train`, `eval` and `bench` end to end through the built binary: a smoke run,
+//! resuming a killed run, and a sharded benchmark merged into the table.
+
+mod common;
+use common::TempDir;
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use waymark::record::read_recording;
+use waymark_agents::nn::checkpoint;
+
+fn waymark(data_dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_waymark")).env("WAYMARK_DATA", data_dir).args(args).output().expect("run waymark")
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("one JSON document on stdout")
+}
+
+fn stderr(out: &Output) -> String {
+    assert!(!out.status.success(), "expected a failure: {}", String::from_utf8_lossy(&out.stdout));
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// A preset small enough for tests: tiny nets and data, checkpoints every 100 steps.
+fn tiny_preset(tmp: &TempDir, steps: u64) -> String {
+    let text = format!(
+        "name = \"tiny\"\ndescription = \"tests\"\ntrain_steps = {steps}\nbatch_size = 64\nlog_every = 50\n\
+         validate_every = 100\ncheckpoint_every = 100\neval_episodes = 4\nactor_hidden = [32, 32]\n\
+         value_hidden = [32, 32]\n\n[dataset]\nepisodes = 6\nsteps = 200\n"
+    );
+    tmp.write(&format!("tiny-{steps}.toml"), &text).display().to_string()
+}
+
+#[test]
+fn train_then_eval_with_recordings() {
+    let tmp = TempDir::new("train-eval");
+    let run = tmp.0.join("run");
+    let run_s = run.to_str().unwrap();
+    let report = json(&waymark(&tmp.0, &["train", "gcbc", "--env", "antmaze-medium-diverse-v0", "--preset", "smoke", "--out", run_s, "--json"]));
+    assert_eq!(report["steps"], 300);
+    assert_eq!(report["resumed_from"], 0);
+    let loss = report["final_metrics"]["actor/loss"].as_f64().unwrap();
+    assert!(loss.is_finite());
+    assert!(report["final_validation"]["actor/loss"].as_f64().unwrap().is_finite());
+    // Loss rows fall over training (BC on the oracle's actions).
+    let rows: Vec<serde_json::Value> =
+        std::fs::read_to_string(run.join("metrics.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let train_losses: Vec<f64> = rows.iter().filter(|r| r["split"] == "train").map(|r| r["metrics"]["actor/loss"].as_f64().unwrap()).collect();
+    assert!(train_losses.last().unwrap() < train_losses.first().unwrap(), "{train_losses:?}");
+    let curves = read_recording(&run.join("train.rrd")).unwrap();
+    assert!(curves.contains_key("/curves/train/actor/loss") && curves.contains_key("/curves/val/actor/loss"), "{:?}", curves.keys());
+    assert_eq!(curves["/curves/train/actor/loss"].rows, train_losses.len(), "one row per logged step");
+
+    let rrd = tmp.0.join("eval.rrd");
+    let eval = json(&waymark(&tmp.0, &["eval", run_s, "--episodes", "3", "--record", rrd.to_str().unwrap(), "--json"]));
+    assert_eq!(eval["episodes"], 3);
+    assert_eq!(eval["checkpoint_step"], 300);
+    let rate = eval["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&rate));
+    assert!(run.join("eval.json").exists());
+    let entities = read_recording(&rrd).unwrap();
+    for e in ["/episodes/0/path", "/episodes/2/torso", "/maze/walls", "/run/config"] {
+        assert!(entities.contains_key(e), "{e} missing from {:?}", entities.keys());
+    }
+
+    // The same --out with other settings is refused rather than mixed.
+    let err = stderr(&waymark(&tmp.0, &["train", "gcbc", "--env", "antmaze-medium-diverse-v0", "--preset", "smoke", "--seed", "1", "--out", run_s]));
+    assert!(err.contains("holds a different run"), "{err}");
+    // A corrupt checkpoint is named.
+    let ckpt = run.join("checkpoints/step-000000300.safetensors");
+    std::fs::write(&ckpt, b"not a checkpoint").unwrap();
+    let err = stderr(&waymark(&tmp.0, &["eval", run_s]));
+    assert!(err.contains("step-000000300.safetensors"), "{err}");
+}
+
+#[test]
+fn unknown_agents_presets_and_runs_are_clear_errors() {
+    let tmp = TempDir::new("train-errors");
+    let err = stderr(&waymark(&tmp.0, &["train", "gcbx", "--env", "antmaze-medium-diverse-v0", "--out", "x"]));
+    assert!(err.contains("gcbx") && err.contains("gcbc"), "{err}");
+    let err = stderr(&waymark(&tmp.0, &["train", "gcbc", "--env", "antmaze-medium-diverse-v0", "--preset", "huge", "--out", "x"]));
+    assert!(err.contains("smoke, quick, paper"), "{err}");
+    let err = stderr(&waymark(&tmp.0, &["eval", tmp.0.to_str().unwrap()]));
+    assert!(err.contains("not a run directory"), "{err}");
+    let shown = waymark(&tmp.0, &["presets", "show", "paper"]);
+    assert!(String::from_utf8_lossy(&shown.stdout).contains("train_steps = 1000000"));
+    let config = json(&waymark(&tmp.0, &["agents", "gcbc"]));
+    assert_eq!(config["type"], "gcbc");
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_same_result() {
+    let tmp = TempDir::new("resume");
+    let preset = tiny_preset(&tmp, 1500);
+    let args = |out: &str| -> Vec<String> {
+        ["train", "gcbc", "--env", "antmaze-medium-diverse-v0", "--preset", &preset, "--out", out, "--json"].map(String::from).to_vec()
+    };
+    // Collect the data first so the kill lands in training.
+    let straight = tmp.0.join("straight");
+    json(&waymark(&tmp.0, &args(straight.to_str().unwrap()).iter().map(String::as_str).collect::<Vec<_>>()));
+
+    let killed = tmp.0.join("killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_waymark"))
+        .env("WAYMARK_DATA", &tmp.0)
+        .args(args(killed.to_str().unwrap()))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let checkpoints = killed.join("checkpoints");
+    while std::fs::read_dir(&checkpoints).map_or(true, |d| d.count() == 0) {
+        assert!(Instant::now() < deadline, "no checkpoint appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "the run was killed before it finished");
+
+    let resumed = json(&waymark(&tmp.0, &args(killed.to_str().unwrap()).iter().map(String::as_str).collect::<Vec<_>>()));
+    let from = resumed["resumed_from"].as_u64().unwrap();
+    assert!(from >= 100 && from < 1500, "resumed from {from}");
+    assert_eq!(resumed["steps"], 1500);
+    // Batches depend only on (seed, step) and the optimiser state is checkpointed, so the
+    // resumed run ends bit-identical to the uninterrupted one.
+    let last = "checkpoints/step-000001500.safetensors";
+    let (a, _) = checkpoint::load(&straight.join(last)).unwrap();
+    let (b, _) = checkpoint::load(&killed.join(last)).unwrap();
+    assert_eq!(a.len(), b.len());
+    for (name, tensor) in &a {
+        let values = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(values(tensor), values(&b[name]), "{name} differs");
+    }
+    // The metrics log has no duplicated rows from the steps trained twice.
+    let steps: Vec<u64> = std::fs::read_to_string(killed.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|r| r["split"] == "train")
+        .map(|r| r["step"].as_u64().unwrap())
+        .collect();
+    assert_eq!(steps, (1..=30).map(|k| 50 * k).collect::<Vec<u64>>());
+}
+
+#[test]
+fn sharded_bench_skips_finished_cells_and_merges_the_table() {
+    let tmp = TempDir::new("bench");
+    let preset = tiny_preset(&tmp, 200);
+    let out = tmp.0.join("bench");
+    let out_s = out.to_str().unwrap();
+    let bench = |shard: &str| {
+        let o = waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", "antmaze-medium-diverse-v0", "--seeds", "0..3", "--preset", &preset, "--out", out_s, "--shard", shard]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let first = bench("0/2");
+    assert!(first.contains("2 of 3 cells in shard 0/2"), "{first}");
+    assert!(first.contains("1 of 3 cells finished") || first.contains("2 of 3 cells finished"), "{first}");
+    assert!(bench("0/2").contains("finished, skipped"));
+    bench("1/2");
+    let merged = waymark(&tmp.0, &["bench", "merge", out_s]);
+    assert!(merged.status.success(), "{}", String::from_utf8_lossy(&merged.stderr));
+    let table = std::fs::read_to_string(out.join("table.md")).unwrap();
+    assert!(table.contains("| antmaze-medium-diverse-v0 |") && table.contains("gcbc"), "{table}");
+    assert!(table.contains("3/3 cells finished") && !table.contains("(2/3)"), "all three seeds are in: {table}");
+    let csv = std::fs::read_to_string(out.join("table.csv")).unwrap();
+    assert!(csv.lines().nth(1).unwrap().starts_with("antmaze-medium-diverse-v0,gcbc,3,"), "{csv}");
+    // Another matrix in the same out dir is refused.
+    let o = waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", "antmaze-large-diverse-v0", "--seeds", "0", "--preset", &preset, "--out", out_s]);
+    assert!(stderr(&o).contains("different"));
+}
