@@ -1,21 +1,22 @@
 # The two commands of the README: `make demo` and `make test`.
 MUJOCO_LIB := third_party/mujoco/lib/libmujoco.so.3.17.0
 
-.PHONY: setup demo test bench
+.PHONY: setup demo test bench bench-torch
 setup: $(MUJOCO_LIB)
 	./scripts/setup-hdf5.sh
 
 $(MUJOCO_LIB): scripts/setup-mujoco.sh
 	./scripts/setup-mujoco.sh
 
-# Roll out the scripted oracle on AntMaze-Medium and write a rerun recording, then collect a
-# small play dataset (or reuse the cached one) and show what it holds.
+# Roll out the scripted oracle on AntMaze-Medium (a rerun recording), then the learning
+# pipeline on the `demo` preset: collect a small diverse dataset (cached), train GCBC on two
+# seeds, evaluate, print the success table, and record one run's evaluation episodes.
 demo: setup
 	cargo build --release --bin waymark
 	mkdir -p out
 	./target/release/waymark rollout antmaze-medium-v0 --policy oracle --episodes 20 --record out/demo.rrd
-	./target/release/waymark collect antmaze-medium-play-v0 --episodes 50 --steps 1000 --out out/demo-play.npz
-	./target/release/waymark dataset inspect out/demo-play.npz --record out/demo-play.rrd
+	./target/release/waymark bench --agents gcbc --envs antmaze-medium-diverse-v0 --seeds 0..2 --preset demo --out out/demo-bench
+	./target/release/waymark eval out/demo-bench/runs/gcbc__antmaze-medium-diverse-v0__seed0 --record out/demo-eval.rrd
 
 test: setup
 	cargo test --workspace
@@ -23,3 +24,9 @@ test: setup
 bench: setup
 	cargo bench -p waymark-envs --bench env_speed
 	cargo bench -p waymark-datasets --bench dataset_speed
+	cargo bench -p waymark-agents --bench learning_speed
+	cargo bench -p waymark-baselines --bench agent_speed
+
+# The training step against PyTorch on CPU, side by side (installs torch into a venv once).
+bench-torch: setup
+	./scripts/bench-vs-torch.sh

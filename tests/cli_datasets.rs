@@ -1,30 +1,11 @@
 //! `waymark collect` and `waymark dataset inspect|validate` end to end, through the built binary.
 
 mod common;
-use common::TempDir;
+use common::{json, stderr, waymark, TempDir};
 
 use std::path::Path;
-use std::process::{Command, Output};
 
 use waymark::record::read_recording;
-
-fn waymark(data_dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_waymark"))
-        .env("WAYMARK_DATA", data_dir)
-        .args(args)
-        .output()
-        .expect("run waymark")
-}
-
-fn json(out: &Output) -> serde_json::Value {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    serde_json::from_slice(&out.stdout).expect("one JSON document on stdout")
-}
-
-fn stderr(out: &Output) -> String {
-    assert!(!out.status.success(), "expected a failure: {}", String::from_utf8_lossy(&out.stdout));
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
 
 const SMALL: [&str; 4] = ["--episodes", "4", "--steps", "100"];
 

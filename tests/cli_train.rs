@@ -2,28 +2,13 @@
 //! resuming a killed run, and a sharded benchmark merged into the table.
 
 mod common;
-use common::TempDir;
+use common::{json, stderr, waymark, TempDir};
 
-use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use waymark::record::read_recording;
 use waymark_agents::nn::checkpoint;
-
-fn waymark(data_dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_waymark")).env("WAYMARK_DATA", data_dir).args(args).output().expect("run waymark")
-}
-
-fn json(out: &Output) -> serde_json::Value {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    serde_json::from_slice(&out.stdout).expect("one JSON document on stdout")
-}
-
-fn stderr(out: &Output) -> String {
-    assert!(!out.status.success(), "expected a failure: {}", String::from_utf8_lossy(&out.stdout));
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
 
 /// A preset small enough for tests: tiny nets and data, checkpoints every 100 steps.
 fn tiny_preset(tmp: &TempDir, steps: u64) -> String {

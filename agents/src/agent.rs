@@ -79,6 +79,11 @@ pub trait Agent: Send {
     /// Actions for `rows` observations and goals (row-major, `obs_dim` / `goal_dim` wide);
     /// temperature 0 acts deterministically (the evaluation protocol), noise comes from `rng`.
     fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError>;
+    /// The action for one observation and goal.
+    fn act_one(&self, observation: &[f32], goal: &[f32], temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<f32>, AgentError> {
+        let mut rows = self.act(observation, goal, 1, temperature, rng)?;
+        rows.pop().ok_or_else(|| AgentError::Invalid("the agent returned no action".into()))
+    }
     /// Every tensor needed to continue training exactly: parameters, targets, optimiser state.
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError>;
     /// Restores [`Agent::state`] output.

@@ -1,5 +1,6 @@
 //! Training budgets as data: `smoke` (seconds, for tests), `quick` (minutes per run on two
-//! cores), `paper` (the reference's 1M steps at batch 1024 with the paper's network sizes).
+//! cores), `paper` (the reference's 1M steps at batch 1024 with the paper's network sizes),
+//! `demo` (the README demo).
 //! `waymark presets show NAME` prints one; `--preset FILE.toml` reads a user's.
 
 use serde::{Deserialize, Serialize};
@@ -38,10 +39,11 @@ pub struct PresetDataset {
 }
 
 /// The built-in presets, as TOML text (what `waymark presets show` prints).
-pub const BUILTIN: [(&str, &str); 3] = [
+pub const BUILTIN: [(&str, &str); 4] = [
     ("smoke", include_str!("../presets/smoke.toml")),
     ("quick", include_str!("../presets/quick.toml")),
     ("paper", include_str!("../presets/paper.toml")),
+    ("demo", include_str!("../presets/demo.toml")),
 ];
 
 impl Preset {
@@ -81,7 +83,7 @@ mod tests {
 
     #[test]
     fn builtin_presets_parse_and_scale_up() {
-        let [smoke, quick, paper] = ["smoke", "quick", "paper"].map(|n| Preset::load(n).unwrap());
+        let [smoke, quick, paper, _demo] = ["smoke", "quick", "paper", "demo"].map(|n| Preset::load(n).unwrap());
         assert!(smoke.train_steps < quick.train_steps && quick.train_steps < paper.train_steps);
         assert_eq!((paper.train_steps, paper.batch_size), (1_000_000, 1024));
         assert_eq!((paper.actor_hidden.clone(), paper.value_hidden.clone()), (None, None));

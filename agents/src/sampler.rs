@@ -37,9 +37,14 @@ pub struct GoalSamplerConfig {
     pub value_p_randomgoal: f64,
     /// Future value goals at geometric offsets (else uniform over the rest of the trajectory).
     pub value_geom_sample: bool,
+    /// Probability that an actor goal is the current state.
     pub actor_p_curgoal: f64,
+    /// Probability that an actor goal is a future state of the same trajectory.
     pub actor_p_trajgoal: f64,
+    /// Probability that an actor goal is a random dataset state (also HIQL's
+    /// `high_p_randomgoal` for the high-level goal).
     pub actor_p_randomgoal: f64,
+    /// Future actor goals at geometric offsets (else uniform over the rest of the trajectory).
     pub actor_geom_sample: bool,
     /// Rewards are `success - 1` (0 at the goal, -1 elsewhere) rather than `success`.
     pub gc_negative: bool,

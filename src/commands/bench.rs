@@ -99,7 +99,7 @@ pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
         let started = Instant::now();
         let trained = train(&train_args, registry, true)?;
         let train_seconds = started.elapsed().as_secs_f64();
-        let eval_args = EvalArgs { run: run_dir.clone(), episodes: None, env: None, seed: 0, record: None, json: true };
+        let eval_args = EvalArgs { run: run_dir.clone(), episodes: None, env: None, seed: 0, temperature: 0.0, record: None, json: true };
         let (report, _) = evaluate(&eval_args, registry)?;
         let result = CellResult {
             agent: cell.agent.clone(),

@@ -36,8 +36,12 @@ pub struct EvalArgs {
     /// Evaluate on this env instead of the one trained on (same maze and robot dimensions).
     #[arg(long)]
     pub env: Option<String>,
+    /// Seed of the episodes (starts, goals, physics noise) and of the action noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Policy temperature: 0 (the protocol) acts with the mean; 1 samples the learned Gaussian.
+    #[arg(long, default_value_t = 0.0)]
+    pub temperature: f64,
     /// Write the episodes to this rerun recording (over the maze).
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
@@ -52,11 +56,16 @@ pub struct EvalReport {
     pub agent: String,
     pub env: String,
     pub checkpoint_step: u64,
+    pub temperature: f64,
     pub episodes: usize,
     pub successes: usize,
     pub success_rate: f64,
     /// Success rate of each task, in task order.
     pub per_task_success: Vec<f64>,
+    /// Mean distance (m) from the robot to the goal at the start and at the end of an
+    /// episode: how far a policy that fails still got.
+    pub mean_start_distance: f64,
+    pub mean_final_distance: f64,
     pub seconds: f64,
 }
 
@@ -66,13 +75,15 @@ pub fn run(args: EvalArgs, registry: &Registry) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!(
-            "{} on {} (checkpoint step {}): success {:.1}% ({}/{}) in {:.1} s",
+            "{} on {} (checkpoint step {}): success {:.1}% ({}/{}), distance to goal {:.1} m -> {:.1} m, in {:.1} s",
             report.agent,
             report.env,
             report.checkpoint_step,
             100.0 * report.success_rate,
             report.successes,
             report.episodes,
+            report.mean_start_distance,
+            report.mean_final_distance,
             report.seconds
         );
         if report.per_task_success.len() > 1 {
@@ -101,7 +112,8 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
     let episodes = args.episodes.unwrap_or(run.preset.eval_episodes);
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     let started = Instant::now();
-    let traces = run_episodes(&spec, agent.as_ref(), episodes, args.seed)?;
+    anyhow::ensure!(args.temperature.is_finite() && args.temperature >= 0.0, "--temperature must be a non-negative number");
+    let traces = run_episodes(&spec, agent.as_ref(), episodes, args.seed, args.temperature)?;
     let seconds = started.elapsed().as_secs_f64();
     let num_tasks = probe.num_tasks();
     let per_task_success = (0..num_tasks.min(episodes))
@@ -111,15 +123,20 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
         })
         .collect();
     let successes = traces.iter().filter(|t| t.success).count();
+    let distance = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+    let mean = |f: &dyn Fn(&EpisodeTrace) -> f64| traces.iter().map(f).sum::<f64>() / traces.len() as f64;
     let report = EvalReport {
         run: args.run.clone(),
         agent: run.agent.name().to_string(),
         env: env_id,
         checkpoint_step: step,
+        temperature: args.temperature,
         episodes,
         successes,
         success_rate: successes as f64 / episodes as f64,
         per_task_success,
+        mean_start_distance: mean(&|t| distance(t.start_xy, t.goal_xy)),
+        mean_final_distance: mean(&|t| distance(*t.xy.last().expect("a trace has its start"), t.goal_xy)),
         seconds,
     };
     write_atomic(&args.run.join("eval.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
@@ -164,8 +181,8 @@ fn start_episode(env: &mut MazeEnv, k: usize, seed: u64) -> Result<(Vec<f64>, Ve
     Ok((obs, info.goal_obs.iter().map(|v| *v as f32).collect(), trace))
 }
 
-/// Runs `episodes` episodes at temperature 0, in index order of their results.
-pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u64) -> Result<Vec<EpisodeTrace>> {
+/// Runs `episodes` episodes; the traces come back in episode order.
+pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u64, temperature: f64) -> Result<Vec<EpisodeTrace>> {
     let width = episodes.min(MAX_PARALLEL_ENVS);
     let mut slots: Vec<Option<Slot>> = Vec::with_capacity(width);
     for k in 0..width {
@@ -175,8 +192,7 @@ pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u6
     }
     let mut next = width;
     let mut finished = Vec::with_capacity(episodes);
-    // Temperature 0 draws no noise; the RNG is only part of the interface.
-    let mut rng = rng_from_seed(seed);
+    let mut rng = rng_from_seed(derive_seed(seed, u64::MAX));
     while slots.iter().any(Option::is_some) {
         let active: Vec<usize> = (0..slots.len()).filter(|&i| slots[i].is_some()).collect();
         let mut observations = Vec::new();
@@ -186,7 +202,7 @@ pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u6
             observations.extend(slot.obs.iter().map(|v| *v as f32));
             goals.extend_from_slice(&slot.goal);
         }
-        let actions = agent.act(&observations, &goals, active.len(), 0.0, &mut rng)?;
+        let actions = agent.act(&observations, &goals, active.len(), temperature, &mut rng)?;
         let mut stepping: Vec<(&mut Slot, Vec<f64>)> = Vec::with_capacity(active.len());
         for (slot, action) in slots.iter_mut().filter_map(Option::as_mut).zip(actions) {
             stepping.push((slot, action.into_iter().map(f64::from).collect()));

@@ -309,7 +309,8 @@ pub fn train(args: &TrainArgs, registry: &Registry, show_progress: bool) -> Resu
     bar.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();
     let trained = preset.train_steps.saturating_sub(start_step);
-    write_curves(dir, &run, &rows)?;
+    let spec_json = serde_json::to_string_pretty(&registry.spec(&run.env)?)?;
+    write_curves(dir, &run, &spec_json, &rows)?;
     Ok(TrainReport {
         run: dir.to_path_buf(),
         agent: run.agent.name().to_string(),
@@ -324,10 +325,9 @@ pub fn train(args: &TrainArgs, registry: &Registry, show_progress: bool) -> Resu
 }
 
 /// `train.rrd`: every metric as a curve over the training step, sent in one batch per curve.
-fn write_curves(dir: &Path, run: &RunFile, rows: &[MetricsRow]) -> Result<()> {
-    let run_json = serde_json::to_string_pretty(run)?;
-    let recorder = Recorder::create(&dir.join("train.rrd"), "waymark-train", &run_json)?;
-    recorder.log_document("run/config", &run_json)?;
+fn write_curves(dir: &Path, run: &RunFile, spec_json: &str, rows: &[MetricsRow]) -> Result<()> {
+    let recorder = Recorder::create(&dir.join("train.rrd"), "waymark-train", spec_json)?;
+    recorder.log_document("run/config", &serde_json::to_string_pretty(run)?)?;
     let mut curves: BTreeMap<String, (Vec<i64>, Vec<f64>)> = BTreeMap::new();
     for row in rows {
         for (k, v) in &row.metrics {

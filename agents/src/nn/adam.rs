@@ -14,8 +14,11 @@ use super::NnError;
 pub struct AdamConfig {
     /// Learning rate (HIQL, OGBench: 3e-4).
     pub lr: f64,
+    /// Decay of the first-moment estimate (0.9).
     pub beta1: f64,
+    /// Decay of the second-moment estimate (0.999).
     pub beta2: f64,
+    /// Added to the root of the second moment (1e-8).
     pub eps: f64,
 }
 

@@ -19,7 +19,9 @@ pub struct GaussianPolicyConfig {
     pub hidden: Vec<usize>,
     /// Learn the log-std (HIQL repo, init 0) or fix it at 0 (OGBench's `const_std`).
     pub learned_log_std: bool,
+    /// Lower clip of the log-std (HIQL: -5).
     pub log_std_min: f64,
+    /// Upper clip of the log-std (HIQL: 2).
     pub log_std_max: f64,
     /// Variance-scaling factor of the mean head's init.
     pub mean_init_scale: f64,

@@ -258,18 +258,19 @@ pub struct HiddenGrads<'a> {
     pub beta: &'a mut [f32],
 }
 
+/// Read-only view of what [`hidden_forward`] saved (see [`HiddenSaved`]), for a row range.
+#[derive(Clone, Copy)]
+pub struct HiddenCache<'a> {
+    pub z: &'a [f32],
+    pub tanh: &'a [f32],
+    pub xhat: &'a [f32],
+    pub rstd: &'a [f32],
+}
+
 /// Backward through one hidden layer's elementwise part. `grad` holds d(loss)/d(out) on entry
 /// and d(loss)/dz on exit; parameter gradients are written (not added) to `grads`.
-pub fn hidden_backward(
-    params: HiddenParams<'_>,
-    width: usize,
-    z: &[f32],
-    tanh: &[f32],
-    xhat: &[f32],
-    rstd: &[f32],
-    grad: &mut [f32],
-    grads: HiddenGrads<'_>,
-) {
+pub fn hidden_backward(params: HiddenParams<'_>, width: usize, cache: HiddenCache<'_>, grad: &mut [f32], grads: HiddenGrads<'_>) {
+    let HiddenCache { z, tanh, xhat, rstd } = cache;
     let rows = grad.len() / width;
     let chunk = chunk_rows(rows);
     let ln = params.layer_norm.is_some();
@@ -284,7 +285,8 @@ pub fn hidden_backward(
             let mut sums = vec![0.0f32; 3 * width];
             let t = if params.activation == Activation::Gelu { &tanh[span.clone()] } else { &[][..] };
             let (x, s) = if ln { (&xhat[span.clone()], &rstd[start..start + n]) } else { (&[][..], &[][..]) };
-            dispatch_simd!(hidden_backward_rows(params, width, &z[span], t, x, s, g, &mut sums));
+            let rows = HiddenCache { z: &z[span], tanh: t, xhat: x, rstd: s };
+            dispatch_simd!(hidden_backward_rows(params, width, rows, g, &mut sums));
             sums
         })
         .collect();
@@ -307,17 +309,8 @@ fn add_into(dst: &mut [f32], src: &[f32]) {
 }
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn hidden_backward_rows(
-    params: HiddenParams<'_>,
-    width: usize,
-    z: &[f32],
-    tanh: &[f32],
-    xhat: &[f32],
-    rstd: &[f32],
-    grad: &mut [f32],
-    sums: &mut [f32],
-) {
+fn hidden_backward_rows(params: HiddenParams<'_>, width: usize, cache: HiddenCache<'_>, grad: &mut [f32], sums: &mut [f32]) {
+    let HiddenCache { z, tanh, xhat, rstd } = cache;
     let rows = grad.len() / width;
     let (db, rest) = sums.split_at_mut(width);
     let (dgamma, dbeta) = rest.split_at_mut(width);

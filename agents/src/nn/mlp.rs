@@ -14,7 +14,7 @@ use candle_core::{CpuStorage, CustomOp2, Device, Layout, Shape, Tensor, Var};
 use serde::{Deserialize, Serialize};
 use waymark_envs::rng::WaymarkRng;
 
-use super::kernels::{self, Activation, HiddenGrads, HiddenParams, HiddenSaved, Operand};
+use super::kernels::{self, Activation, HiddenCache, HiddenGrads, HiddenParams, HiddenSaved, Operand};
 use super::{init, NnError};
 
 /// The shape of an MLP.
@@ -252,7 +252,8 @@ impl CustomOp2 for MlpOp {
                 let (bias, norm) = dparams[l.bias..end].split_at_mut(l.width);
                 let (gamma, beta) = norm.split_at_mut(norm.len() / 2);
                 let grads = HiddenGrads { bias, gamma, beta };
-                kernels::hidden_backward(self.hidden_params(l, &param_values), l.width, z, tanh, xhat, rstd, &mut grad, grads);
+                let cache = HiddenCache { z, tanh, xhat, rstd };
+                kernels::hidden_backward(self.hidden_params(l, &param_values), l.width, cache, &mut grad, grads);
             } else {
                 kernels::column_sums(&grad, l.width, &mut dparams[l.bias..l.bias + l.width]);
             }
