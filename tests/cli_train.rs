@@ -108,7 +108,7 @@ fn a_killed_run_resumes_to_the_same_result() {
 
     let resumed = json(&waymark(&tmp.0, &args(killed.to_str().unwrap()).iter().map(String::as_str).collect::<Vec<_>>()));
     let from = resumed["resumed_from"].as_u64().unwrap();
-    assert!(from >= 100 && from < 1500, "resumed from {from}");
+    assert!((100..1500).contains(&from), "resumed from {from}");
     assert_eq!(resumed["steps"], 1500);
     // Batches depend only on (seed, step) and the optimiser state is checkpointed, so the
     // resumed run ends bit-identical to the uninterrupted one.

@@ -93,7 +93,7 @@ pub trait Agent: Send {
 /// Rows `[a_i, b_i]` from two row-major matrices with `rows` rows: the `concat[s, g]` input of
 /// goal-conditioned networks.
 pub fn concat_rows(a: &[f32], b: &[f32], rows: usize) -> Result<Tensor, AgentError> {
-    if rows == 0 || a.len() % rows != 0 || b.len() % rows != 0 {
+    if rows == 0 || !a.len().is_multiple_of(rows) || !b.len().is_multiple_of(rows) {
         return Err(AgentError::Invalid(format!("cannot split {} and {} values into {rows} rows", a.len(), b.len())));
     }
     let (da, db) = (a.len() / rows, b.len() / rows);

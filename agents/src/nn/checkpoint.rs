@@ -25,9 +25,12 @@ pub fn save(path: &Path, tensors: &[(String, Tensor)], metadata: &HashMap<String
     waymark_datasets::fsutil::write_atomic(path, &bytes).map_err(|e| error(path, e))
 }
 
+/// Tensors by name and the string metadata of a checkpoint file.
+pub type Checkpoint = (HashMap<String, Tensor>, HashMap<String, String>);
+
 /// Reads a file written by [`save`]: its tensors by name and its metadata. A truncated or
 /// corrupt file is an error naming the file.
-pub fn load(path: &Path) -> Result<(HashMap<String, Tensor>, HashMap<String, String>), NnError> {
+pub fn load(path: &Path) -> Result<Checkpoint, NnError> {
     let bytes = std::fs::read(path).map_err(|e| error(path, e))?;
     let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| error(path, format!("not a valid safetensors file ({e})")))?;
     let metadata = header.metadata().clone().unwrap_or_default();

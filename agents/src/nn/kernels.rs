@@ -309,6 +309,8 @@ fn add_into(dst: &mut [f32], src: &[f32]) {
 }
 
 #[inline(always)]
+// Rows are indexed because `rstd` and `xhat` are empty without LayerNorm.
+#[allow(clippy::needless_range_loop)]
 fn hidden_backward_rows(params: HiddenParams<'_>, width: usize, cache: HiddenCache<'_>, grad: &mut [f32], sums: &mut [f32]) {
     let HiddenCache { z, tanh, xhat, rstd } = cache;
     let rows = grad.len() / width;

@@ -19,7 +19,7 @@ impl ValueEnsemble {
         let online = (0..members).map(|_| Mlp::new(spec.clone(), rng)).collect::<Result<Vec<_>, _>>()?;
         let target = online
             .iter()
-            .map(|m| Ok(Mlp::from_params(m.spec().clone(), m.params().as_tensor().copy()?)?))
+            .map(|m| Mlp::from_params(m.spec().clone(), m.params().as_tensor().copy()?))
             .collect::<Result<Vec<_>, NnError>>()?;
         Ok(ValueEnsemble { online, target })
     }
