@@ -12,6 +12,8 @@ use waymark_agents::{AgentContext, GoalBatch, GoalSampler, Preset};
 use waymark_datasets::dataset::ends_from_lengths;
 use waymark_datasets::{Dataset, DatasetParts, Matrix};
 use waymark_envs::rng::rng_from_seed;
+// Linked so its agents register themselves (typetag).
+use waymark_baselines as _;
 
 const OBS_DIM: usize = 29;
 const ACTION_DIM: usize = 8;

@@ -10,7 +10,7 @@
 
 use std::sync::{Arc, Mutex};
 
-use candle_core::{CpuStorage, CustomOp2, Device, Layout, Shape, Tensor, Var};
+use candle_core::{CpuStorage, CustomOp2, Device, Layout, Shape, Storage, Tensor, Var};
 use serde::{Deserialize, Serialize};
 use waymark_envs::rng::WaymarkRng;
 
@@ -104,18 +104,46 @@ impl MlpSpec {
     }
 }
 
-/// An MLP: its spec and its flat parameter [`Var`].
+/// An MLP: its spec, its flat parameter [`Var`], and the activation buffers its passes reuse.
 #[derive(Clone, Debug)]
 pub struct Mlp {
     spec: Arc<MlpSpec>,
     params: Var,
+    pool: BufferPool,
+}
+
+/// Buffers handed from one forward/backward pass to the next, so a training step neither
+/// allocates nor zeroes its activations (that was 5-7 % of a step).
+#[derive(Clone, Debug, Default)]
+struct BufferPool(Arc<Mutex<Vec<Vec<f32>>>>);
+
+impl BufferPool {
+    /// A buffer of `len` values whose contents are unspecified (callers overwrite them).
+    fn take(&self, len: usize) -> Vec<f32> {
+        let mut free = self.0.lock().expect("buffer pool lock");
+        // The smallest buffer that is long enough, else the longest one (grown below).
+        let pick = (0..free.len()).filter(|&i| free[i].len() >= len).min_by_key(|&i| free[i].len()).or_else(|| (0..free.len()).max_by_key(|&i| free[i].len()));
+        let mut buffer = pick.map(|i| free.swap_remove(i)).unwrap_or_default();
+        drop(free);
+        if buffer.len() >= len {
+            buffer.truncate(len);
+        } else {
+            buffer.resize(len, 0.0);
+        }
+        buffer
+    }
+
+    fn give(&self, buffers: impl IntoIterator<Item = Vec<f32>>) {
+        let mut free = self.0.lock().expect("buffer pool lock");
+        free.extend(buffers.into_iter().filter(|b| b.capacity() > 0));
+    }
 }
 
 impl Mlp {
     pub fn new(spec: MlpSpec, rng: &mut WaymarkRng) -> Result<Mlp, NnError> {
         let params = spec.init_params(rng);
         let n = params.len();
-        Ok(Mlp { spec: Arc::new(spec), params: Var::from_tensor(&Tensor::from_vec(params, n, &Device::Cpu)?)? })
+        Ok(Mlp { spec: Arc::new(spec), params: Var::from_tensor(&Tensor::from_vec(params, n, &Device::Cpu)?)?, pool: BufferPool::default() })
     }
 
     /// An MLP with the given flat parameters (a checkpoint, a target copy).
@@ -123,7 +151,7 @@ impl Mlp {
         if params.dims() != [spec.num_params()] {
             return Err(NnError::Shape(format!("MLP parameters must be ({}), got {:?}", spec.num_params(), params.dims())));
         }
-        Ok(Mlp { spec: Arc::new(spec), params: Var::from_tensor(&params)? })
+        Ok(Mlp { spec: Arc::new(spec), params: Var::from_tensor(&params)?, pool: BufferPool::default() })
     }
 
     pub fn spec(&self) -> &MlpSpec {
@@ -139,15 +167,19 @@ impl Mlp {
     /// (and `x`).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor, NnError> {
         self.check_input(x)?;
-        let op = MlpOp { spec: self.spec.clone(), layers: self.spec.layers(), saved: Mutex::new(None), keep: true };
+        let op = self.op(true);
         Ok(x.apply_op2(self.params.as_tensor(), op)?)
     }
 
     /// `y = mlp(x)` outside the autograd graph (targets, acting).
     pub fn forward_detached(&self, x: &Tensor) -> Result<Tensor, NnError> {
         self.check_input(x)?;
-        let op = MlpOp { spec: self.spec.clone(), layers: self.spec.layers(), saved: Mutex::new(None), keep: false };
+        let op = self.op(false);
         Ok(x.detach().apply_op2_no_bwd(&self.params.as_tensor().detach(), &op)?)
+    }
+
+    fn op(&self, keep: bool) -> MlpOp {
+        MlpOp { spec: self.spec.clone(), layers: self.spec.layers(), saved: Mutex::new(None), keep, pool: self.pool.clone() }
     }
 
     fn check_input(&self, x: &Tensor) -> Result<(), NnError> {
@@ -160,7 +192,8 @@ impl Mlp {
 
 /// Activations the forward pass keeps for backward.
 struct Saved {
-    /// Input of each layer (the batch for layer 0), `rows x fan_in`.
+    /// Input of each layer after the first, `rows x fan_in` (backward reads the batch itself
+    /// from the op's argument).
     inputs: Vec<Vec<f32>>,
     /// Per hidden layer: `z`, `tanh` (GELU), `xhat` and `rstd` (LayerNorm).
     hidden: Vec<[Vec<f32>; 4]>,
@@ -173,6 +206,16 @@ struct MlpOp {
     saved: Mutex<Option<Saved>>,
     /// Keep activations for a backward pass.
     keep: bool,
+    pool: BufferPool,
+}
+
+/// The contiguous f32 values of a CPU tensor, borrowed for the duration of `f`.
+fn with_values<R>(t: &Tensor, what: &str, f: impl FnOnce(&[f32]) -> candle_core::Result<R>) -> candle_core::Result<R> {
+    let (storage, layout) = t.storage_and_layout();
+    match &*storage {
+        Storage::Cpu(cpu) => f(contiguous(cpu, layout, what)?),
+        _ => candle_core::bail!("{what}: the fused MLP runs on the CPU only"),
+    }
 }
 
 fn contiguous<'a>(storage: &'a CpuStorage, layout: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
@@ -203,83 +246,80 @@ impl CustomOp2 for MlpOp {
         let params = contiguous(s2, l2, "MLP parameters")?;
         let rows = l1.dims()[0];
         let gelu = self.spec.activation == Activation::Gelu;
-        let mut inputs = Vec::with_capacity(self.layers.len());
-        let mut hidden = Vec::new();
-        let mut current = x.to_vec();
+        let last = self.layers.len() - 1;
+        let mut inputs: Vec<Vec<f32>> = Vec::with_capacity(last);
+        let mut hidden = Vec::with_capacity(last);
+        let mut output = Vec::new();
         for (index, l) in self.layers.iter().enumerate() {
-            let mut z = vec![0.0f32; rows * l.width];
+            let input: &[f32] = if index == 0 { x } else { &inputs[index - 1] };
+            // The output layer writes a fresh vector: candle keeps it as the op's result.
+            let mut z = if index == last { vec![0.0f32; rows * l.width] } else { self.pool.take(rows * l.width) };
             let w = &params[l.weight..l.bias];
-            kernels::matmul(&mut z, Operand::plain(&current), Operand::plain(w), rows, l.fan_in, l.width, false);
-            let output = if index + 1 == self.layers.len() {
+            kernels::matmul(&mut z, Operand::plain(input), Operand::plain(w), rows, l.fan_in, l.width, false);
+            if index == last {
                 kernels::add_bias(&mut z, &params[l.bias..l.bias + l.width]);
-                z
-            } else {
-                let mut tanh = if gelu { vec![0.0f32; rows * l.width] } else { Vec::new() };
-                let (mut xhat, mut rstd) =
-                    if l.norm.is_some() { (vec![0.0f32; rows * l.width], vec![0.0f32; rows]) } else { (Vec::new(), Vec::new()) };
-                let mut out = vec![0.0f32; rows * l.width];
-                let saved = HiddenSaved { z: &mut z, tanh: &mut tanh, xhat: &mut xhat, rstd: &mut rstd };
-                kernels::hidden_forward(self.hidden_params(l, params), l.width, saved, &mut out);
-                if self.keep {
-                    hidden.push([z, tanh, xhat, rstd]);
-                }
-                out
-            };
-            if self.keep {
-                inputs.push(current);
+                output = z;
+                break;
             }
-            current = output;
+            let mut tanh = if gelu { self.pool.take(rows * l.width) } else { Vec::new() };
+            let (mut xhat, mut rstd) =
+                if l.norm.is_some() { (self.pool.take(rows * l.width), self.pool.take(rows)) } else { (Vec::new(), Vec::new()) };
+            let mut out = self.pool.take(rows * l.width);
+            let saved = HiddenSaved { z: &mut z, tanh: &mut tanh, xhat: &mut xhat, rstd: &mut rstd };
+            kernels::hidden_forward(self.hidden_params(l, params), l.width, saved, &mut out);
+            hidden.push([z, tanh, xhat, rstd]);
+            inputs.push(out);
         }
         if self.keep {
             *self.saved.lock().expect("MLP cache lock") = Some(Saved { inputs, hidden, rows });
+        } else {
+            self.pool.give(inputs.into_iter().chain(hidden.into_iter().flatten()));
         }
-        Ok((CpuStorage::F32(current), Shape::from((rows, self.spec.output))))
+        Ok((CpuStorage::F32(output), Shape::from((rows, self.spec.output))))
     }
 
     fn bwd(&self, x: &Tensor, params: &Tensor, _res: &Tensor, grad_res: &Tensor) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
         let saved = self.saved.lock().expect("MLP cache lock").take();
         let Some(saved) = saved else { candle_core::bail!("MLP backward without a recorded forward pass") };
-        let param_values = params.to_vec1::<f32>()?;
         let rows = saved.rows;
         let mut grad = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
-        let mut dparams = vec![0.0f32; param_values.len()];
+        let mut dparams = vec![0.0f32; params.elem_count()];
         let want_dx = x.track_op();
         let mut dx = None;
-        for (index, l) in self.layers.iter().enumerate().rev() {
-            if index + 1 < self.layers.len() {
-                let [z, tanh, xhat, rstd] = &saved.hidden[index];
-                let end = l.bias + if l.norm.is_some() { 3 * l.width } else { l.width };
-                let (bias, norm) = dparams[l.bias..end].split_at_mut(l.width);
-                let (gamma, beta) = norm.split_at_mut(norm.len() / 2);
-                let grads = HiddenGrads { bias, gamma, beta };
-                let cache = HiddenCache { z, tanh, xhat, rstd };
-                kernels::hidden_backward(self.hidden_params(l, &param_values), l.width, cache, &mut grad, grads);
-            } else {
-                kernels::column_sums(&grad, l.width, &mut dparams[l.bias..l.bias + l.width]);
-            }
-            let input = &saved.inputs[index];
-            // dW = input^T . grad
-            kernels::matmul(
-                &mut dparams[l.weight..l.bias],
-                Operand::transposed(input),
-                Operand::plain(&grad),
-                l.fan_in,
-                rows,
-                l.width,
-                false,
-            );
-            if index > 0 || want_dx {
-                // d(input) = grad . W^T
-                let mut below = vec![0.0f32; rows * l.fan_in];
-                let w = &param_values[l.weight..l.bias];
-                kernels::matmul(&mut below, Operand::plain(&grad), Operand::transposed(w), rows, l.width, l.fan_in, false);
-                if index == 0 {
-                    dx = Some(Tensor::from_vec(below, (rows, l.fan_in), &Device::Cpu)?);
-                    break;
+        with_values(params, "MLP parameters", |param_values| {
+            with_values(x, "MLP input", |batch| {
+                for (index, l) in self.layers.iter().enumerate().rev() {
+                    if index + 1 < self.layers.len() {
+                        let [z, tanh, xhat, rstd] = &saved.hidden[index];
+                        let end = l.bias + if l.norm.is_some() { 3 * l.width } else { l.width };
+                        let (bias, norm) = dparams[l.bias..end].split_at_mut(l.width);
+                        let (gamma, beta) = norm.split_at_mut(norm.len() / 2);
+                        let grads = HiddenGrads { bias, gamma, beta };
+                        let cache = HiddenCache { z, tanh, xhat, rstd };
+                        kernels::hidden_backward(self.hidden_params(l, param_values), l.width, cache, &mut grad, grads);
+                    } else {
+                        kernels::column_sums(&grad, l.width, &mut dparams[l.bias..l.bias + l.width]);
+                    }
+                    let input: &[f32] = if index == 0 { batch } else { &saved.inputs[index - 1] };
+                    // dW = input^T . grad
+                    let dw = &mut dparams[l.weight..l.bias];
+                    kernels::matmul(dw, Operand::transposed(input), Operand::plain(&grad), l.fan_in, rows, l.width, false);
+                    if index == 0 && !want_dx {
+                        break;
+                    }
+                    // d(input) = grad . W^T
+                    let mut below = self.pool.take(rows * l.fan_in);
+                    let w = &param_values[l.weight..l.bias];
+                    kernels::matmul(&mut below, Operand::plain(&grad), Operand::transposed(w), rows, l.width, l.fan_in, false);
+                    if index == 0 {
+                        dx = Some(Tensor::from_slice(&below, (rows, l.fan_in), &Device::Cpu)?);
+                    }
+                    self.pool.give([std::mem::replace(&mut grad, below)]);
                 }
-                grad = below;
-            }
-        }
+                Ok(())
+            })
+        })?;
+        self.pool.give(std::iter::once(grad).chain(saved.inputs).chain(saved.hidden.into_iter().flatten()));
         let n = dparams.len();
         Ok((dx, Some(Tensor::from_vec(dparams, n, &Device::Cpu)?)))
     }
@@ -359,6 +399,24 @@ mod tests {
                 assert!(grad[offset..offset + len].iter().any(|g| *g != 0.0), "{name} received no gradient");
             }
         }
+    }
+
+    #[test]
+    fn reused_buffers_give_identical_results() {
+        let mlp = Mlp::new(spec(Activation::Gelu, true), &mut rng_from_seed(4)).unwrap();
+        let batch = |rows: usize, scale: f32| {
+            Var::from_tensor(&Tensor::from_vec((0..rows * 5).map(|i| scale * ((i % 11) as f32 - 5.0)).collect::<Vec<_>>(), (rows, 5), &Device::Cpu).unwrap()).unwrap()
+        };
+        let step = |x: &Var| {
+            let y = mlp.forward(x.as_tensor()).unwrap();
+            let grads = y.sqr().unwrap().mean_all().unwrap().backward().unwrap();
+            (y.to_vec2::<f32>().unwrap(), grads.get(mlp.params()).unwrap().to_vec1::<f32>().unwrap(), grads.get(x).unwrap().to_vec2::<f32>().unwrap())
+        };
+        let (a, b) = (batch(40, 0.3), batch(17, -0.7));
+        let first = step(&a);
+        step(&b);
+        mlp.forward_detached(b.as_tensor()).unwrap();
+        assert_eq!(step(&a), first, "a pass after other passes reads no stale buffer");
     }
 
     #[test]
