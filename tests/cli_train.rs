@@ -158,3 +158,24 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     let o = waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", "antmaze-large-diverse-v0", "--seeds", "0", "--preset", &preset, "--out", out_s]);
     assert!(stderr(&o).contains("different"));
 }
+
+#[test]
+fn gcbc_learns_to_reach_pointmaze_goals() {
+    // PointMaze's oracle acts on the state alone, so BC can copy it: 5000 steps take GCBC from
+    // random (0/50 on this task) to most goals reached.
+    let tmp = TempDir::new("gcbc-pointmaze");
+    let data = tmp.0.join("pm.npz");
+    json(&waymark(&tmp.0, &["collect", "pointmaze-medium-v0", "--kind", "diverse", "--episodes", "200", "--steps", "500", "--out", data.to_str().unwrap(), "--json"]));
+    let preset = tmp.write(
+        "pm.toml",
+        "name = \"pm\"\ndescription = \"test\"\ntrain_steps = 5000\nbatch_size = 256\nlog_every = 500\nvalidate_every = 1000\n\
+         checkpoint_every = 5000\neval_episodes = 20\nactor_hidden = [128, 128]\n\n[dataset]\nepisodes = 200\nsteps = 500\n",
+    );
+    let run = tmp.0.join("run");
+    let run_s = run.to_str().unwrap();
+    json(&waymark(&tmp.0, &["train", "gcbc", "--env", "pointmaze-medium-v0", "--dataset", data.to_str().unwrap(), "--preset", preset.to_str().unwrap(), "--out", run_s, "--json"]));
+    let eval = json(&waymark(&tmp.0, &["eval", run_s, "--json"]));
+    let rate = eval["success_rate"].as_f64().unwrap();
+    assert!(rate >= 0.5, "GCBC reached {rate} of pointmaze goals");
+    assert!(eval["mean_final_distance"].as_f64().unwrap() < 0.5 * eval["mean_start_distance"].as_f64().unwrap());
+}
