@@ -44,6 +44,7 @@ use rerun::{
 };
 use waymark_datasets::fsutil::temp_path;
 use waymark_envs::maze::{CELL_SIZE, CellIdx, MazeGrid};
+use waymark_envs::{Info, MazeEnv, Robot, Step};
 
 /// The timeline of per-step data; step `k` is the state after `k` env steps (0 = after reset).
 pub const STEP_TIMELINE: &str = "step";
@@ -91,6 +92,46 @@ pub struct EpisodeTrace {
     pub steps: usize,
 }
 
+impl EpisodeTrace {
+    /// The trace of episode `index` right after `env.reset` returned `obs` and `info`.
+    pub fn start(index: usize, env: &MazeEnv, obs: &[f64], info: &Info) -> EpisodeTrace {
+        EpisodeTrace {
+            index,
+            task: info.task,
+            start_xy: env.xy(),
+            goal_xy: info.goal_xy,
+            xy: vec![env.xy()],
+            torso_z: if env.robot() == Robot::Ant { vec![obs[2]] } else { Vec::new() },
+            actions: Vec::new(),
+            waypoints: Vec::new(),
+            success: false,
+            steps: 0,
+        }
+    }
+
+    /// Appends one step: the action applied and where it left the robot.
+    pub fn push_step(&mut self, env: &MazeEnv, step: &Step, action: Vec<f64>) {
+        self.xy.push(env.xy());
+        if env.robot() == Robot::Ant {
+            self.torso_z.push(step.obs[2]);
+        }
+        self.actions.push(action);
+        self.steps += 1;
+        self.success = step.terminated;
+    }
+}
+
+/// `(episodes, successes)` of each task, for the tasks `0..num_tasks` that have episodes
+/// (episode k runs task k mod `num_tasks`).
+pub fn task_counts(traces: &[EpisodeTrace], num_tasks: usize) -> Vec<(usize, usize)> {
+    (0..num_tasks.min(traces.len()))
+        .map(|task| {
+            let of_task = traces.iter().filter(|t| t.task == task);
+            (of_task.clone().count(), of_task.filter(|t| t.success).count())
+        })
+        .collect()
+}
+
 /// A rerun recording being written; call [`Recorder::finish`] to keep it.
 pub struct Recorder {
     stream: RecordingStream,
@@ -119,10 +160,7 @@ impl Recorder {
         let recorder = Recorder { stream, temp_path, final_path: path.to_path_buf(), committed: false };
         recorder.stream.log_static("/", &ViewCoordinates::RIGHT_HAND_Z_UP())?;
         recorder.stream.log_static("readme", &TextDocument::from_markdown(readme()))?;
-        recorder.stream.log_static(
-            "env/spec",
-            &TextDocument::new(spec_json).with_media_type(rerun::MediaType::plain_text()),
-        )?;
+        recorder.log_document("env/spec", spec_json)?;
         Ok(recorder)
     }
 

@@ -80,6 +80,7 @@ pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
         None => Shard::from_env()?.unwrap_or(Shard::ALL),
     };
     let cells = plan.shard_cells(shard);
+    let commit = git_commit();
     println!("bench: {} of {} cells in shard {shard}, preset {}, out {}", cells.len(), plan.cells().len(), plan.preset, out.display());
     for (n, cell) in cells.iter().enumerate() {
         if matrix::is_finished(&out, cell, &plan.preset)? {
@@ -113,7 +114,7 @@ pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
             train_seconds,
             eval_seconds: report.seconds,
             run_dir: run_dir.display().to_string(),
-            commit: git_commit(),
+            commit: commit.clone(),
         };
         write_cell(&out, &result)?;
         println!(

@@ -14,11 +14,11 @@ use clap::Args;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use waymark::record::{EpisodeTrace, Recorder};
+use waymark::record::{task_counts, EpisodeTrace, Recorder};
 use waymark_agents::Agent;
 use waymark_datasets::fsutil::write_atomic;
 use waymark_envs::rng::{derive_seed, rng_from_seed};
-use waymark_envs::{Env, MazeEnv, ResetOptions, Robot};
+use waymark_envs::{Env, MazeEnv, ResetOptions};
 use waymark_registry::{EnvSpec, Registry};
 
 use super::train::{load_agent, RunFile};
@@ -116,12 +116,7 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
     let traces = run_episodes(&spec, agent.as_ref(), episodes, args.seed, args.temperature)?;
     let seconds = started.elapsed().as_secs_f64();
     let num_tasks = probe.num_tasks();
-    let per_task_success = (0..num_tasks.min(episodes))
-        .map(|task| {
-            let of_task: Vec<_> = traces.iter().filter(|t| t.task == task).collect();
-            of_task.iter().filter(|t| t.success).count() as f64 / of_task.len() as f64
-        })
-        .collect();
+    let per_task_success = task_counts(&traces, num_tasks).into_iter().map(|(n, s)| s as f64 / n as f64).collect();
     let successes = traces.iter().filter(|t| t.success).count();
     let distance = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
     let mean = |f: &dyn Fn(&EpisodeTrace) -> f64| traces.iter().map(f).sum::<f64>() / traces.len() as f64;
@@ -165,19 +160,7 @@ struct Slot {
 fn start_episode(env: &mut MazeEnv, k: usize, seed: u64) -> Result<(Vec<f64>, Vec<f32>, EpisodeTrace)> {
     let num_tasks = env.num_tasks();
     let (obs, info) = env.reset(Some(derive_seed(seed, k as u64)), &ResetOptions { task: Some(k % num_tasks) })?;
-    let ant = env.robot() == Robot::Ant;
-    let trace = EpisodeTrace {
-        index: k,
-        task: info.task,
-        start_xy: env.xy(),
-        goal_xy: info.goal_xy,
-        xy: vec![env.xy()],
-        torso_z: if ant { vec![obs[2]] } else { Vec::new() },
-        actions: Vec::new(),
-        waypoints: Vec::new(),
-        success: info.success,
-        steps: 0,
-    };
+    let trace = EpisodeTrace::start(k, env, &obs, &info);
     Ok((obs, info.goal_obs.iter().map(|v| *v as f32).collect(), trace))
 }
 
@@ -211,13 +194,7 @@ pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u6
             .into_par_iter()
             .map(|(slot, action)| -> Result<bool> {
                 let step = slot.env.step(&action)?;
-                slot.trace.xy.push(slot.env.xy());
-                if slot.env.robot() == Robot::Ant {
-                    slot.trace.torso_z.push(step.obs[2]);
-                }
-                slot.trace.actions.push(action);
-                slot.trace.steps += 1;
-                slot.trace.success = step.terminated;
+                slot.trace.push_step(&slot.env, &step, action);
                 let done = step.done();
                 slot.obs = step.obs;
                 Ok(done)

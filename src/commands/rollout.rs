@@ -8,10 +8,10 @@ use clap::{Args, ValueEnum};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use waymark::record::{EpisodeTrace, Recorder};
+use waymark::record::{task_counts, EpisodeTrace, Recorder};
 use waymark_envs::oracle::{GaitParams, OracleNavigator};
 use waymark_envs::rng::{derive_seed, rng_from_seed};
-use waymark_envs::{Env, MazeEnv, ResetOptions, Robot};
+use waymark_envs::{Env, MazeEnv, ResetOptions};
 use waymark_registry::{EnvSpec, Registry};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
@@ -119,18 +119,7 @@ fn run_episode(env: &mut MazeEnv, args: &RolloutArgs, k: usize, num_tasks: usize
     let robot = env.robot();
     let mut oracle = OracleNavigator::new(env.grid(), robot, GaitParams::default(), args.noise);
     oracle.reset(info.goal_xy, &mut policy_rng);
-    let mut trace = EpisodeTrace {
-        index: k,
-        task: info.task,
-        start_xy: env.xy(),
-        goal_xy: info.goal_xy,
-        xy: vec![env.xy()],
-        torso_z: if robot == Robot::Ant { vec![obs[2]] } else { Vec::new() },
-        actions: Vec::new(),
-        waypoints: Vec::new(),
-        success: false,
-        steps: 0,
-    };
+    let mut trace = EpisodeTrace::start(k, env, &obs, &info);
     loop {
         let action = match args.policy {
             PolicyKind::Oracle => {
@@ -141,14 +130,8 @@ fn run_episode(env: &mut MazeEnv, args: &RolloutArgs, k: usize, num_tasks: usize
             PolicyKind::Random => env.action_space().sample(&mut policy_rng),
         };
         let step = env.step(&action)?;
-        trace.xy.push(env.xy());
-        if robot == Robot::Ant {
-            trace.torso_z.push(step.obs[2]);
-        }
-        trace.actions.push(action);
-        trace.steps += 1;
+        trace.push_step(env, &step, action);
         if step.done() {
-            trace.success = step.terminated;
             return Ok(trace);
         }
         obs = step.obs;
@@ -158,12 +141,10 @@ fn run_episode(env: &mut MazeEnv, args: &RolloutArgs, k: usize, num_tasks: usize
 fn summarise(args: &RolloutArgs, spec: EnvSpec, traces: &[EpisodeTrace], max_steps: usize, num_tasks: usize) -> RolloutReport {
     let rate = |s: usize, n: usize| if n == 0 { 0.0 } else { s as f64 / n as f64 };
     let successes = traces.iter().filter(|t| t.success).count();
-    let per_task = (0..num_tasks.min(traces.len()))
-        .map(|task| {
-            let of_task: Vec<_> = traces.iter().filter(|t| t.task == task).collect();
-            let s = of_task.iter().filter(|t| t.success).count();
-            TaskReport { task, episodes: of_task.len(), successes: s, success_rate: rate(s, of_task.len()) }
-        })
+    let per_task = task_counts(traces, num_tasks)
+        .into_iter()
+        .enumerate()
+        .map(|(task, (episodes, s))| TaskReport { task, episodes, successes: s, success_rate: rate(s, episodes) })
         .collect();
     let mut steps: Vec<usize> = traces.iter().filter(|t| t.success).map(|t| t.steps).collect();
     steps.sort_unstable();

@@ -182,16 +182,10 @@ pub struct HiddenParams<'a> {
 pub fn hidden_forward(params: HiddenParams<'_>, width: usize, saved: HiddenSaved<'_>, out: &mut [f32]) {
     let rows = out.len() / width;
     let chunk = chunk_rows(rows);
-    let gelu = params.activation == Activation::Gelu;
-    let ln = params.layer_norm.is_some();
-    let tanh_chunks: Vec<&mut [f32]> =
-        if gelu { saved.tanh.chunks_mut(chunk * width).collect() } else { (0..rows.div_ceil(chunk)).map(|_| &mut [][..]).collect() };
-    let (xhat_chunks, rstd_chunks): (Vec<&mut [f32]>, Vec<&mut [f32]>) = if ln {
-        (saved.xhat.chunks_mut(chunk * width).collect(), saved.rstd.chunks_mut(chunk).collect())
-    } else {
-        let n = rows.div_ceil(chunk);
-        ((0..n).map(|_| &mut [][..]).collect(), (0..n).map(|_| &mut [][..]).collect())
-    };
+    let chunks = rows.div_ceil(chunk);
+    let tanh_chunks = chunks_or_empty(saved.tanh, chunk * width, chunks);
+    let xhat_chunks = chunks_or_empty(saved.xhat, chunk * width, chunks);
+    let rstd_chunks = chunks_or_empty(saved.rstd, chunk, chunks);
     saved
         .z
         .par_chunks_mut(chunk * width)
@@ -201,6 +195,11 @@ pub fn hidden_forward(params: HiddenParams<'_>, width: usize, saved: HiddenSaved
         .for_each(|(((z, out), tanh), (xhat, rstd))| {
             dispatch_simd!(hidden_forward_rows(params, width, z, tanh, xhat, rstd, out))
         });
+}
+
+/// `buffer` in chunks of `size`, or `count` empty slices for an unused (empty) buffer.
+fn chunks_or_empty(buffer: &mut [f32], size: usize, count: usize) -> Vec<&mut [f32]> {
+    if buffer.is_empty() { (0..count).map(|_| &mut [][..]).collect() } else { buffer.chunks_mut(size).collect() }
 }
 
 #[inline(always)]
