@@ -54,11 +54,6 @@ impl Adam {
         Adam { config, step: 0, groups }
     }
 
-    /// Steps taken so far.
-    pub fn steps(&self) -> u64 {
-        self.step
-    }
-
     /// Applies one update from `grads`. Every group must have a finite gradient; otherwise
     /// nothing is changed and the error names the group.
     pub fn step(&mut self, grads: &GradStore) -> Result<Vec<(String, f64)>, NnError> {

@@ -24,10 +24,6 @@ impl ValueEnsemble {
         Ok(ValueEnsemble { online, target })
     }
 
-    pub fn members(&self) -> usize {
-        self.online.len()
-    }
-
     /// Online values, one `(batch)` tensor per member, differentiable.
     pub fn values(&self, x: &Tensor) -> Result<Vec<Tensor>, NnError> {
         self.online.iter().map(|m| Ok(m.forward(x)?.squeeze(1)?)).collect()
