@@ -59,6 +59,8 @@ const GOAL_COLOR: Rgba32 = Rgba32::from_rgb(240, 180, 30);
 const SUCCESS_COLOR: Rgba32 = Rgba32::from_rgb(40, 170, 80);
 const FAILURE_COLOR: Rgba32 = Rgba32::from_rgb(220, 50, 50);
 const WAYPOINT_COLOR: Rgba32 = Rgba32::from_rgb(170, 90, 220);
+/// An agent's own subgoals (HIQL), pink: apart from the goal (gold) and the oracle's waypoints (purple).
+const SUBGOAL_COLOR: Rgba32 = Rgba32::from_rgb(240, 80, 160);
 const TORSO_COLOR: Rgba32 = Rgba32::from_rgb(30, 200, 220);
 
 /// Floor markers are thin boxes just above z = 0 so they neither hide nor z-fight the paths.
@@ -87,6 +89,12 @@ pub struct EpisodeTrace {
     pub actions: Vec<Vec<f64>>,
     /// Subgoals the oracle steered through, if the policy has any.
     pub waypoints: Vec<[f64; 2]>,
+    /// The agent's subgoal xy at each step (HIQL's high policy), aligned with `actions`; empty
+    /// for agents without state subgoals.
+    pub subgoals: Vec<[f64; 2]>,
+    /// The agent's value `V(s, g)` at each step, aligned with `actions`; empty for agents
+    /// without a value function.
+    pub values: Vec<f64>,
     pub success: bool,
     /// Env steps taken (the episode's length).
     pub steps: usize,
@@ -104,6 +112,8 @@ impl EpisodeTrace {
             torso_z: if env.robot() == Robot::Ant { vec![obs[2]] } else { Vec::new() },
             actions: Vec::new(),
             waypoints: Vec::new(),
+            subgoals: Vec::new(),
+            values: Vec::new(),
             success: false,
             steps: 0,
         }
@@ -223,6 +233,9 @@ impl Recorder {
             episode.torso_z.len(),
             episode.xy.len()
         );
+        for (name, len) in [("subgoals", episode.subgoals.len()), ("values", episode.values.len())] {
+            ensure!(len == 0 || len == episode.actions.len(), "episode {index}: {len} {name} for {} actions", episode.actions.len());
+        }
         let action_dim = episode.actions.first().map_or(0, Vec::len);
         if let Some(k) = episode.actions.iter().position(|a| a.len() != action_dim) {
             bail!(
@@ -288,6 +301,25 @@ impl Recorder {
             [step_column(positions.len())],
             Points3D::new(positions).columns_of_unit_batches()?,
         )?;
+        if !episode.subgoals.is_empty() {
+            let subgoal = format!("{root}/subgoal");
+            self.stream.log_static(
+                subgoal.as_str(),
+                &Points3D::update_fields().with_radii([WAYPOINT_RADIUS]).with_colors([SUBGOAL_COLOR]),
+            )?;
+            self.stream.send_columns(
+                subgoal.as_str(),
+                [step_column(episode.subgoals.len())],
+                Points3D::new(episode.subgoals.iter().map(|&xy| lifted(xy, WAYPOINT_RADIUS))).columns_of_unit_batches()?,
+            )?;
+        }
+        if !episode.values.is_empty() {
+            self.stream.send_columns(
+                format!("{root}/value"),
+                [step_column(episode.values.len())],
+                Scalars::new(episode.values.iter().copied()).columns_of_unit_batches()?,
+            )?;
+        }
         if !episode.torso_z.is_empty() {
             self.stream.send_columns(
                 format!("{root}/torso_z"),

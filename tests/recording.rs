@@ -24,6 +24,8 @@ fn straight_episode(index: usize, points: usize, action_dim: usize) -> EpisodeTr
             .map(|k| (0..action_dim).map(|d| ((k + d) as f64 * 0.1).sin()).collect())
             .collect(),
         waypoints: vec![[4.0, 0.0], [8.0, 0.0]],
+        subgoals: (1..points).map(|k| [0.2 * k as f64 + 1.0, 0.5]).collect(),
+        values: (1..points).map(|k| k as f64 - points as f64).collect(),
         success: index.is_multiple_of(2),
         steps: points - 1,
         xy,
@@ -79,6 +81,8 @@ fn recording_holds_maze_spec_and_episode() {
         ("/episodes/0/torso", "Points3D", 20, 1),
         ("/episodes/0/torso_z", "Scalars", 20, 0),
         ("/episodes/0/action", "Scalars", 19, 1),
+        ("/episodes/0/subgoal", "Points3D", 19, 1),
+        ("/episodes/0/value", "Scalars", 19, 0),
     ] {
         has(name, archetype);
         let series = entity(name);
@@ -119,6 +123,10 @@ fn bad_inputs_are_errors() {
     let mut short_z = straight_episode(4, 5, 8);
     short_z.torso_z.pop();
     assert!(recorder.log_episode(&short_z).is_err());
+    let mut short_values = straight_episode(5, 5, 8);
+    short_values.values.pop();
+    let err = recorder.log_episode(&short_values).unwrap_err();
+    assert!(err.to_string().contains("3 values for 4 actions"), "{err}");
 
     let missing_dir = dir.0.join("no-such-dir").join("x.rrd");
     assert!(Recorder::create(&missing_dir, "waymark_test", SPEC_JSON).is_err());

@@ -4,6 +4,10 @@
 //! (`{"type": "gcbc", ...}`) and registered through `typetag`, so a run file rebuilds any agent
 //! and a crate adds an agent without editing a central list; and the [`Agent`] it builds, which
 //! updates on batches, acts, and saves and restores its tensors.
+//!
+//! Some agents are one algorithm under different settings (HGCBC is HIQL with advantage
+//! weighting off). Those settings are registered as [`NamedConfig`]s, from the crate that
+//! defines the agent, and [`default_config`] finds them by name.
 
 use std::collections::HashMap;
 
@@ -42,8 +46,8 @@ pub struct AgentContext {
 /// An agent's settings; serialised with a `"type"` tag naming the agent.
 #[typetag::serde(tag = "type")]
 pub trait AgentConfig: std::fmt::Debug + Send + Sync {
-    /// The agent's registered name (the `"type"` tag).
-    fn name(&self) -> &'static str;
+    /// The name runs and tables show: the `"type"` tag, or the [`NamedConfig`] it was made as.
+    fn name(&self) -> &str;
     /// How training batches are sampled.
     fn sampler(&self) -> GoalSamplerConfig;
     /// Applies a preset's network sizes (the preset's `None` fields keep the agent's values).
@@ -58,10 +62,34 @@ impl Clone for Box<dyn AgentConfig> {
     }
 }
 
-/// The default config of the agent registered as `name`, e.g. `"gcbc"`. Unknown names list
-/// the registered ones.
+/// A named configuration of an agent, registered with `inventory::submit!` next to the agent.
+pub struct NamedConfig {
+    pub name: &'static str,
+    /// One line for `waymark agents`.
+    pub summary: &'static str,
+    pub make: fn() -> Box<dyn AgentConfig>,
+}
+
+inventory::collect!(NamedConfig);
+
+/// Every registered named configuration, sorted by name.
+pub fn named_configs() -> Vec<&'static NamedConfig> {
+    let mut all: Vec<&NamedConfig> = inventory::iter::<NamedConfig>.into_iter().collect();
+    all.sort_by_key(|c| c.name);
+    all
+}
+
+/// The config registered as `name`, e.g. `"gcbc"` or `"hgcbc"`. Unknown names list the
+/// registered ones.
 pub fn default_config(name: &str) -> Result<Box<dyn AgentConfig>, AgentError> {
-    config_from_json(serde_json::json!({ "type": name }))
+    let all = named_configs();
+    match all.iter().find(|c| c.name == name) {
+        Some(config) => Ok((config.make)()),
+        None => {
+            let names: Vec<&str> = all.iter().map(|c| c.name).collect();
+            Err(AgentError::Invalid(format!("unknown agent {name:?}; known agents: {}", names.join(", "))))
+        }
+    }
 }
 
 /// A config from JSON with a `"type"` tag; missing fields take their defaults, unknown fields
@@ -84,6 +112,16 @@ pub trait Agent: Send {
         let mut rows = self.act(observation, goal, 1, temperature, rng)?;
         rows.pop().ok_or_else(|| AgentError::Invalid("the agent returned no action".into()))
     }
+    /// The agent's value estimate `V(s, g)` per row, for visual debugging; `None` for agents
+    /// without a value function.
+    fn value(&self, _observations: &[f32], _goals: &[f32], _rows: usize) -> Result<Option<Vec<f32>>, AgentError> {
+        Ok(None)
+    }
+    /// The subgoal state (full observation) the agent heads for at each row, for drawing;
+    /// `None` for flat agents and for subgoals that are not states (HIQL's representation).
+    fn subgoals(&self, _observations: &[f32], _goals: &[f32], _rows: usize) -> Result<Option<Vec<Vec<f32>>>, AgentError> {
+        Ok(None)
+    }
     /// Every tensor needed to continue training exactly: parameters, targets, optimiser state.
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError>;
     /// Restores [`Agent::state`] output.
@@ -103,6 +141,19 @@ pub fn concat_rows(a: &[f32], b: &[f32], rows: usize) -> Result<Tensor, AgentErr
         out.extend_from_slice(rb);
     }
     Ok(crate::nn::tensor(out, (rows, da + db))?)
+}
+
+/// A row-major batch field as a `(rows, len / rows)` tensor.
+pub fn rows_tensor(values: &[f32], rows: usize) -> Result<Tensor, AgentError> {
+    if rows == 0 || !values.len().is_multiple_of(rows) {
+        return Err(AgentError::Invalid(format!("cannot split {} values into {rows} rows", values.len())));
+    }
+    Ok(crate::nn::tensor(values.to_vec(), (rows, values.len() / rows))?)
+}
+
+/// The mean of a tensor as an `f64`, for metrics.
+pub fn scalar_mean(t: &Tensor) -> Result<f64, AgentError> {
+    Ok(t.detach().mean_all()?.to_scalar::<f32>()? as f64)
 }
 
 /// Restores parameter groups by name from checkpoint tensors.

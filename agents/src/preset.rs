@@ -5,6 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::agent::{config_from_json, AgentConfig, AgentError};
+
 /// One training and evaluation budget.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -75,6 +77,35 @@ impl Preset {
         }
         Ok(())
     }
+}
+
+/// Per-maze agent settings, `[MAZE.AGENT]` tables merged into agent configs
+/// ([`apply_maze_settings`]).
+pub const MAZE_SETTINGS: &str = include_str!("../presets/mazes.toml");
+
+/// Merges `patch` into `base`: objects key by key, anything else replaced.
+fn merge(base: &mut serde_json::Value, patch: &serde_json::Value) {
+    match (base, patch) {
+        (serde_json::Value::Object(base), serde_json::Value::Object(patch)) => {
+            for (key, value) in patch {
+                merge(base.entry(key.clone()).or_insert(serde_json::Value::Null), value);
+            }
+        }
+        (base, patch) => *base = patch.clone(),
+    }
+}
+
+/// `config` with the [`MAZE_SETTINGS`] for `maze` and the config's name merged in, and whether
+/// there were any. A setting the agent does not have is an error (the configs deny unknown
+/// fields).
+pub fn apply_maze_settings(config: Box<dyn AgentConfig>, maze: &str) -> Result<(Box<dyn AgentConfig>, bool), AgentError> {
+    let table: toml::Table = toml::from_str(MAZE_SETTINGS).map_err(|e| AgentError::Invalid(format!("presets/mazes.toml: {e}")))?;
+    let Some(patch) = table.get(maze).and_then(|m| m.get(config.name())) else { return Ok((config, false)) };
+    let patch = serde_json::to_value(patch).map_err(|e| AgentError::Invalid(format!("presets/mazes.toml: {e}")))?;
+    let mut json = serde_json::to_value(&config).map_err(|e| AgentError::Invalid(e.to_string()))?;
+    merge(&mut json, &patch);
+    let merged = config_from_json(json).map_err(|e| AgentError::Invalid(format!("presets/mazes.toml [{maze}.{}]: {e}", config.name())))?;
+    Ok((merged, true))
 }
 
 #[cfg(test)]

@@ -1,18 +1,18 @@
 //! Update steps per second of each baseline agent at each built-in preset's network and batch
 //! sizes, on synthetic AntMaze-shaped data (29-dim observations and goals, 8-dim actions).
 //!
-//! `cargo bench -p waymark-baselines --bench agent_speed -- [--agents gcbc] [--presets smoke,quick,paper]
-//! [--steps 50] [--threads 2]`
+//! `cargo bench -p waymark-baselines --bench agent_speed -- [--agents gcbc,hiql] [--presets smoke,quick,paper]
+//! [--steps 50] [--threads 2]`; every registered agent by default.
 
 use std::time::Instant;
 
 use rand::RngExt;
-use waymark_agents::agent::default_config;
+use waymark_agents::agent::{default_config, named_configs};
 use waymark_agents::{AgentContext, GoalBatch, GoalSampler, Preset};
 use waymark_datasets::dataset::ends_from_lengths;
 use waymark_datasets::{Dataset, DatasetParts, Matrix};
 use waymark_envs::rng::rng_from_seed;
-// Linked so its agents register themselves (typetag).
+// Linked so its agents register themselves.
 use waymark_baselines as _;
 
 const OBS_DIM: usize = 29;
@@ -34,7 +34,7 @@ fn synthetic_data() -> Dataset {
 }
 
 fn main() {
-    let mut agents = "gcbc".to_string();
+    let mut agents = named_configs().iter().map(|c| c.name).collect::<Vec<_>>().join(",");
     let mut presets = "smoke,quick,paper".to_string();
     let mut steps = 50usize;
     let mut threads = 2usize;
@@ -52,7 +52,7 @@ fn main() {
     }
     rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().expect("rayon pool");
     let data = synthetic_data();
-    println!("{:<8} {:<7} {:>6} {:>12} {:>10}", "agent", "preset", "batch", "steps/s", "ms/step");
+    println!("{:<11} {:<7} {:>6} {:>12} {:>10}", "agent", "preset", "batch", "steps/s", "ms/step");
     for agent in agents.split(',') {
         for preset_name in presets.split(',') {
             let preset = Preset::load(preset_name).unwrap();
@@ -74,7 +74,7 @@ fn main() {
             }
             times.sort_by(f64::total_cmp);
             let median = times[times.len() / 2];
-            println!("{agent:<8} {preset_name:<7} {:>6} {:>12.0} {:>10.2}", preset.batch_size, 1.0 / median, 1e3 * median);
+            println!("{agent:<11} {preset_name:<7} {:>6} {:>12.0} {:>10.2}", preset.batch_size, 1.0 / median, 1e3 * median);
         }
     }
 }

@@ -7,7 +7,7 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{concat_rows, group_tensors, load_groups};
+use waymark_agents::agent::{concat_rows, group_tensors, load_groups, NamedConfig};
 use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig};
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
 use waymark_envs::rng::{rng_from_seed, WaymarkRng};
@@ -39,9 +39,13 @@ impl Default for GcbcConfig {
     }
 }
 
+inventory::submit! {
+    NamedConfig { name: "gcbc", summary: "goal-conditioned behaviour cloning (HIQL's code, temperature 0)", make: || Box::new(GcbcConfig::default()) }
+}
+
 #[typetag::serde(name = "gcbc")]
 impl AgentConfig for GcbcConfig {
-    fn name(&self) -> &'static str {
+    fn name(&self) -> &str {
         "gcbc"
     }
 
@@ -120,65 +124,17 @@ impl Agent for Gcbc {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use waymark_agents::GoalSampler;
-    use waymark_datasets::dataset::ends_from_lengths;
-    use waymark_datasets::{Dataset, DatasetParts, Matrix};
-
-    /// Three trajectories on a circle whose action is a smooth function of the state.
-    fn circle_data() -> Dataset {
-        let lengths = [60, 80, 50];
-        let rows: usize = lengths.iter().sum();
-        let obs = (0..rows).flat_map(|i| [(0.1 * i as f32).sin(), (0.1 * i as f32).cos()]).collect();
-        let actions = (0..rows).map(|i| 0.8 * (0.2 * i as f32).sin()).collect();
-        let parts = DatasetParts {
-            observations: Matrix::new(rows, 2, obs).unwrap(),
-            actions: Matrix::new(rows, 1, actions).unwrap(),
-            trajectory_end: ends_from_lengths(&lengths),
-            ..DatasetParts::default()
-        };
-        Dataset::new(parts, None).unwrap()
-    }
 
     #[test]
-    fn config_round_trips_with_its_tag_and_rejects_unknown_fields() {
-        let config = waymark_agents::agent::default_config("gcbc").unwrap();
-        let json = serde_json::to_value(&config).unwrap();
-        assert_eq!(json["type"], "gcbc");
-        assert_eq!(json["actor"]["hidden"], serde_json::json!([256, 256]));
-        let back = waymark_agents::agent::config_from_json(json).unwrap();
-        assert_eq!(back.name(), "gcbc");
-        let err = waymark_agents::agent::config_from_json(serde_json::json!({"type": "gcbc", "actr": {}})).unwrap_err();
-        assert!(err.to_string().contains("actr"), "{err}");
-        let err = waymark_agents::agent::default_config("gcbx").unwrap_err();
-        assert!(err.to_string().contains("gcbc"), "{err}");
-    }
-
-    #[test]
-    fn bc_loss_falls_and_state_round_trips() {
-        let data = circle_data();
-        let mut config = GcbcConfig::default();
-        config.actor.hidden = vec![32, 32];
-        config.optimizer.lr = 3e-3;
-        let ctx = AgentContext { obs_dim: data.obs_dim(), goal_dim: data.obs_dim(), action_dim: data.action_dim(), seed: 0 };
-        let mut agent = config.build(&ctx).unwrap();
-        let sampler = GoalSampler::new(&data, config.sampler()).unwrap();
-        let mut rng = rng_from_seed(1);
-        let mut batch = GoalBatch::default();
-        sampler.sample(128, &mut rng, &mut batch);
-        let first = agent.validate(&batch).unwrap()[0].1;
-        for _ in 0..200 {
-            sampler.sample(128, &mut rng, &mut batch);
-            agent.update(&batch).unwrap();
-        }
-        sampler.sample(128, &mut rng_from_seed(1), &mut batch);
-        let last = agent.validate(&batch).unwrap()[0].1;
-        assert!(last < first - 0.5, "BC loss {first} -> {last}");
-        // A rebuilt agent with the saved state acts identically.
-        let state: HashMap<String, Tensor> = agent.state().unwrap().into_iter().collect();
-        let mut other = config.build(&AgentContext { seed: 99, ..ctx }).unwrap();
-        other.load_state(&state).unwrap();
-        let (obs, goals) = (&batch.observations[..data.obs_dim() * 4], &batch.actor_goals[..data.obs_dim() * 4]);
-        let a = agent.act(obs, goals, 4, 0.0, &mut rng).unwrap();
-        assert_eq!(a, other.act(obs, goals, 4, 0.0, &mut rng).unwrap());
+    fn bc_loss_is_the_mean_negative_log_likelihood() {
+        let mut rng = rng_from_seed(0);
+        let actor = GaussianPolicy::new(GaussianPolicyConfig::default(), 2, 1, &mut rng).unwrap();
+        let inputs = waymark_agents::nn::tensor(vec![0.0, 0.0, 0.0, 0.0], (2, 2)).unwrap();
+        let mean = actor.mode(&inputs).unwrap().to_vec2::<f32>().unwrap();
+        // std 1 at init: -log N(a) = 0.5 z^2 + 0.5 ln(2 pi) with z = 1 and 3.
+        let actions = waymark_agents::nn::tensor(vec![mean[0][0] + 1.0, mean[1][0] - 3.0], (2, 1)).unwrap();
+        let loss = bc_loss(&actor, &inputs, &actions).unwrap().to_scalar::<f32>().unwrap() as f64;
+        let expected = (0.5 + 4.5) / 2.0 + 0.5 * std::f64::consts::TAU.ln();
+        assert!((loss - expected).abs() < 1e-5, "{loss} vs {expected}");
     }
 }

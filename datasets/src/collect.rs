@@ -20,8 +20,9 @@ use crate::dataset::{ends_from_lengths, Dataset, DatasetParts, Matrix, Metadata,
 use crate::error::DatasetError;
 
 /// Bumped whenever the same settings would collect different data (v2: runs of fewer than ten
-/// episodes get one validation episode of their own instead of a copy of the last one).
-pub const COLLECTOR_VERSION: u32 = 2;
+/// episodes get one validation episode of their own instead of a copy of the last one; v3: the ant
+/// gait reads its phase from the legs instead of running a hidden clock).
+pub const COLLECTOR_VERSION: u32 = 3;
 
 /// A collected goal lies this far (m, per axis, uniform) from its cell centre (OGBench's
 /// `add_noise_to_goal`); walls start 2 m from the centre, so goals stay inside their cell.
@@ -110,7 +111,7 @@ fn collect_episode(env: &mut MazeEnv, settings: &CollectSettings, seed: u64) -> 
     let mut obs = env.reset_to(grid.cell_center(start), rng.random());
     let mut goal = draw_goal(&grid, &goal_cells, Some(start), &mut rng);
     let mut oracle = OracleNavigator::new(&grid, robot, gait, settings.noise);
-    oracle.reset(goal, &mut rng);
+    oracle.set_goal(goal);
 
     let rows = settings.steps + 1;
     let mut out = EpisodeRows::default();

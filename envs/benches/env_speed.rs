@@ -135,7 +135,7 @@ fn oracle_path(maze: &str, walls: WallLayout, seed: u64) -> (Vec<[f64; 2]>, bool
     let mut rng = waymark_envs::rng::WaymarkRng::seed_from_u64(derive_seed(seed, 1));
     let (mut obs, info) = env.reset(Some(seed), &ResetOptions::default()).unwrap();
     let mut oracle = OracleNavigator::new(env.grid(), Robot::Ant, GaitParams::default(), 0.2);
-    oracle.reset(info.goal_xy, &mut rng);
+    oracle.set_goal(info.goal_xy);
     let mut path = vec![env.xy()];
     loop {
         let s = env.step(&oracle.act(&obs, &mut rng)).unwrap();

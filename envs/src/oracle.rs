@@ -2,10 +2,23 @@
 //! steps (point). It produces D4RL-style demonstration data, and its steps-to-goal set the mazes'
 //! episode limits.
 //!
-//! The ant controller follows `shared/notes/scripted-ant-gait.md`: a trot central pattern
-//! generator sets hip and ankle targets, a PD loop turns them into torques, and the `diag`
-//! steering rule walks along whichever leg diagonal is nearest to the waypoint while yawing the
-//! body towards it.
+//! The ant controller follows `shared/notes/scripted-ant-gait.md`: a trot pattern sets hip and
+//! ankle targets, a PD loop turns them into torques, and the `omni` steering rule walks straight
+//! at the waypoint in the body frame, without turning.
+//!
+//! Two changes from the notes, both so that a learned policy can imitate the oracle (the
+//! datasets exist to be imitated):
+//! - The notes' gait runs a free clock (the CPG phase), which the observation does not contain.
+//!   Here the phase is read from the legs: the hips' angles and velocities, projected on the trot
+//!   pattern of the current walking direction, give the phase the legs are at, and the targets
+//!   are set a fixed lead ahead of it. The oracle is then a function of the observation and the
+//!   waypoint only.
+//! - The notes prefer `diag` steering (walk along the nearest leg diagonal, yaw until it points
+//!   at the waypoint), which switches diagonals discontinuously; `omni` is a smooth function of
+//!   the bearing. On the same 300 x 1000 medium dataset and budget (GCBC, 10k steps), the
+//!   validation BC loss was 0.005 with `omni` data and 0.458 with `diag` data, and the cloned
+//!   policy walked twice as fast. Together they are also faster: 467 instead of 545 steps to
+//!   the goal on medium (`waymark rollout antmaze-medium-v0 --episodes 100`, noise 0.2).
 
 use std::f64::consts::{FRAC_PI_4, PI, TAU};
 
@@ -109,9 +122,11 @@ fn wrap_angle(a: f64) -> f64 {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GaitParams {
-    /// Stride frequency in Hz: the CPG phase advances by `2 pi f` per second.
-    pub frequency_hz: f64,
-    /// Hip swing amplitude in rad per unit of walking and turning command; the hip joint limit
+    /// How far (rad) ahead of the legs' observed trot phase the joint targets are set. The cadence
+    /// emerges from it: a larger lead swings the legs sooner. 1.4 rad reproduces the notes'
+    /// 1.25 Hz clock (the legs lag that clock's targets by 1.37 rad on average).
+    pub phase_lead: f64,
+    /// Hip swing amplitude in rad per unit of walking command; the hip joint limit
     /// (±30°) caps the swing.
     pub hip_amplitude: f64,
     /// How far (rad) a swinging leg's ankle bends less than in stance, which lifts the foot.
@@ -126,31 +141,31 @@ pub struct GaitParams {
 
 impl Default for GaitParams {
     fn default() -> GaitParams {
-        GaitParams { frequency_hz: 1.25, hip_amplitude: 0.70, foot_lift: 0.30, stance_ankle: 1.05, kp: 2.0, kd: 0.15 }
+        GaitParams { phase_lead: 1.4, hip_amplitude: 0.70, foot_lift: 0.30, stance_ankle: 1.05, kp: 2.0, kd: 0.15 }
     }
 }
 
 impl GaitParams {
     /// The lower corner of the box [`GaitParams::randomized`] draws from. `kp` and `kd` stay at
-    /// their defaults. Measured on the D4RL large task with action noise 0.2: each of the 16
-    /// corners of the box reached the goal in 20/20 episodes, 710 to 1183 steps on average
-    /// (default: 769); outside it the gait degrades fast (f 1.4 Hz: 11/20 within 2000 steps,
-    /// f 1.5 Hz: 0/20; f 0.8 Hz: 1224 steps). Drawn per episode (seeds 0..99), the oracle reached
-    /// the goal in 100/100 episodes on medium, large, ultra and extreme, in 625, 896, 1447 and 2734
-    /// steps on average (default gait: 545, 769, 1229, 2312).
+    /// their defaults. Measured once (a probe not kept in the repo) on medium with action noise
+    /// 0.2, 40 episodes per corner of the box: 14 of the 16 corners reached the goal in 40/40
+    /// episodes and two in 38/40 (425 to 672 steps on average); a wider box (lead 1.7, lift 0.4, amplitude 0.5) had corners that
+    /// reached 0/40. Drawn per episode (`waymark rollout ... --random-gait`), 100/100 episodes
+    /// reached the goal on medium, ultra and extreme and 99/100 on large
+    /// (`docs/results/oracle.md`).
     pub const RANDOM_LOW: GaitParams =
-        GaitParams { frequency_hz: 1.0, hip_amplitude: 0.5, foot_lift: 0.2, stance_ankle: 0.95, kp: 2.0, kd: 0.15 };
+        GaitParams { phase_lead: 1.2, hip_amplitude: 0.6, foot_lift: 0.2, stance_ankle: 0.95, kp: 2.0, kd: 0.15 };
     /// The upper corner of the box [`GaitParams::randomized`] draws from.
     pub const RANDOM_HIGH: GaitParams =
-        GaitParams { frequency_hz: 1.3, hip_amplitude: 0.9, foot_lift: 0.4, stance_ankle: 1.15, kp: 2.0, kd: 0.15 };
+        GaitParams { phase_lead: 1.5, hip_amplitude: 0.9, foot_lift: 0.35, stance_ankle: 1.15, kp: 2.0, kd: 0.15 };
 
     /// Per-episode parameters, each field uniform between [`GaitParams::RANDOM_LOW`] and
-    /// [`GaitParams::RANDOM_HIGH`], so a dataset is not one fixed rhythm.
+    /// [`GaitParams::RANDOM_HIGH`], so a dataset is not one fixed stride.
     pub fn randomized(rng: &mut WaymarkRng) -> GaitParams {
         let (low, high) = (GaitParams::RANDOM_LOW, GaitParams::RANDOM_HIGH);
         let mut draw = |field: fn(&GaitParams) -> f64| uniform(rng, field(&low), field(&high));
         GaitParams {
-            frequency_hz: draw(|p| p.frequency_hz),
+            phase_lead: draw(|p| p.phase_lead),
             hip_amplitude: draw(|p| p.hip_amplitude),
             foot_lift: draw(|p| p.foot_lift),
             stance_ankle: draw(|p| p.stance_ankle),
@@ -160,14 +175,13 @@ impl GaitParams {
     }
 }
 
-/// Seconds per env step (5 physics steps of 0.02 s), the period of the gait's control loop.
-const CONTROL_DT: f64 = 0.1;
+/// The cadence (rad/s, 1.25 Hz) that scales hip velocities against hip angles in the phase
+/// estimate: at this cadence a sinusoidal swing traces a circle.
+const NOMINAL_CADENCE: f64 = TAU * 1.25;
 /// Hip joint limit in rad (±30°).
 const HIP_LIMIT: f64 = PI / 6.0;
 /// Ankle range in rad (30..70°), as the shin's downward angle.
 const ANKLE_RANGE: (f64, f64) = (PI / 6.0, 7.0 * PI / 18.0);
-/// Turn command per unit of heading error off the walking diagonal, relative to 45°.
-const TURN_GAIN: f64 = 0.5;
 
 /// Legs 1..4 (front left, front right, back, right back) sit at these body angles.
 const LEG_ANGLES: [f64; 4] = [FRAC_PI_4, 3.0 * FRAC_PI_4, 5.0 * FRAC_PI_4, 7.0 * FRAC_PI_4];
@@ -183,35 +197,27 @@ const LEG_ACTUATOR: [usize; 4] = [2, 4, 6, 0];
 const OBS_JOINTS: usize = 7;
 const OBS_JOINT_VELS: usize = 15 + 6;
 
-/// The D4RL ant's walking controller: a trot CPG with PD joint targets and `diag` steering.
+/// The D4RL ant's walking controller: a trot with PD joint targets and `omni` steering. It has no
+/// state: the phase is read from the observed legs (see the module docs).
 #[derive(Clone, Debug)]
 pub struct AntGait {
     params: GaitParams,
-    /// CPG phase in rad; the gait's only hidden state.
-    phase: f64,
 }
 
 impl AntGait {
     pub fn new(params: GaitParams) -> AntGait {
-        AntGait { params, phase: 0.0 }
+        AntGait { params }
     }
 
-    /// A random phase, so episodes do not all start with the same legs.
-    pub fn reset(&mut self, rng: &mut WaymarkRng) {
-        self.phase = uniform(rng, 0.0, TAU);
-    }
-
-    /// Normalised torques (actuator order) that walk the ant observed as `obs` towards `target`,
-    /// and one step of the CPG clock.
-    pub fn act(&mut self, obs: &[f64], target: [f64; 2]) -> [f64; 8] {
+    /// Normalised torques (actuator order) that walk the ant observed as `obs` towards `target`.
+    pub fn act(&self, obs: &[f64], target: [f64; 2]) -> [f64; 8] {
         let p = &self.params;
-        let (walk, turn) = diag_steering(obs, target);
+        let swing = hip_swing(omni_steering(obs, target));
+        let trot_phase = observed_trot_phase(obs, &swing) + p.phase_lead;
         let mut action = [0.0; 8];
         for leg in 0..4 {
-            let phase = self.phase + LEG_PHASES[leg];
-            let tangent = [-LEG_ANGLES[leg].sin(), LEG_ANGLES[leg].cos()];
-            let along = walk[0] * tangent[0] + walk[1] * tangent[1];
-            let hip_target = (p.hip_amplitude * (along + turn) * phase.cos()).clamp(-HIP_LIMIT, HIP_LIMIT);
+            let phase = trot_phase + LEG_PHASES[leg];
+            let hip_target = (p.hip_amplitude * swing[leg] * phase.cos()).clamp(-HIP_LIMIT, HIP_LIMIT);
             // Stance while sin(phase) > 0; in swing the ankle straightens to lift the foot.
             let shin_down =
                 (p.stance_ankle - p.foot_lift * (-phase.sin()).max(0.0)).clamp(ANKLE_RANGE.0, ANKLE_RANGE.1);
@@ -222,22 +228,39 @@ impl AntGait {
                 action[LEG_ACTUATOR[leg] + k] = (p.kp * error - p.kd * obs[OBS_JOINT_VELS + joint]).clamp(-1.0, 1.0);
             }
         }
-        self.phase = (self.phase + TAU * p.frequency_hz * CONTROL_DT).rem_euclid(TAU);
         action
     }
 }
 
-/// The `diag` rule: walk along the leg diagonal (body frame) nearest to the target's bearing and
-/// turn so that the diagonal comes to point at it. Returns the unit walking direction in the
-/// body frame and the turn command in [-1, 1].
-fn diag_steering(obs: &[f64], target: [f64; 2]) -> ([f64; 2], f64) {
+/// Each leg's signed hip swing per unit of amplitude for a walking direction: a leg moves its
+/// foot along its tangent, so its share of the walk is the walk's component on that tangent.
+/// The sign says which way round the leg swings.
+fn hip_swing(walk: [f64; 2]) -> [f64; 4] {
+    std::array::from_fn(|leg| {
+        let tangent = [-LEG_ANGLES[leg].sin(), LEG_ANGLES[leg].cos()];
+        walk[0] * tangent[0] + walk[1] * tangent[1]
+    })
+}
+
+/// The trot phase the legs are at: the hip angles and velocities projected on the pattern the
+/// targets follow (leg `i` tracks `swing_i cos(phase + LEG_PHASES_i)`), read as a point on the
+/// cycle, `(cos, sin)` ~ `(angle, -velocity / cadence)`.
+fn observed_trot_phase(obs: &[f64], swing: &[f64; 4]) -> f64 {
+    let (mut cos, mut sin) = (0.0, 0.0);
+    for leg in 0..4 {
+        let weight = swing[leg] * LEG_PHASES[leg].cos();
+        cos += weight * obs[OBS_JOINTS + 2 * leg];
+        sin -= weight * obs[OBS_JOINT_VELS + 2 * leg] / NOMINAL_CADENCE;
+    }
+    sin.atan2(cos)
+}
+
+/// The `omni` rule: the unit direction to the target in the body frame (the body never turns).
+fn omni_steering(obs: &[f64], target: [f64; 2]) -> [f64; 2] {
     let [w, x, y, z] = [obs[3], obs[4], obs[5], obs[6]];
     let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
     let bearing = wrap_angle((target[1] - obs[1]).atan2(target[0] - obs[0]) - yaw);
-    // Diagonals sit at odd multiples of 45°.
-    let diagonal = ((bearing - FRAC_PI_4) / (2.0 * FRAC_PI_4)).round() * (2.0 * FRAC_PI_4) + FRAC_PI_4;
-    let turn = (TURN_GAIN * wrap_angle(bearing - diagonal) / FRAC_PI_4).clamp(-1.0, 1.0);
-    ([diagonal.cos(), diagonal.sin()], turn)
+    [bearing.cos(), bearing.sin()]
 }
 
 /// How the oracle turns a waypoint into an action.
@@ -267,15 +290,8 @@ impl OracleNavigator {
         OracleNavigator { navigator: BfsNavigator::new(grid), walker, action_noise }
     }
 
-    /// Starts an episode towards `goal_xy` (the gait gets a random phase).
-    pub fn reset(&mut self, goal_xy: [f64; 2], rng: &mut WaymarkRng) {
-        self.navigator.set_goal(goal_xy);
-        if let Walker::Ant(gait) = &mut self.walker {
-            gait.reset(rng);
-        }
-    }
-
-    /// Heads for a new goal mid-episode, keeping the gait's rhythm.
+    /// Heads for `goal_xy`, at an episode's start or mid-episode. The walkers keep no state of
+    /// their own, so nothing else needs resetting.
     pub fn set_goal(&mut self, goal_xy: [f64; 2]) {
         self.navigator.set_goal(goal_xy);
     }
@@ -288,7 +304,7 @@ impl OracleNavigator {
     /// The action for observation `obs` (the robot's; xy comes first).
     pub fn act(&mut self, obs: &[f64], rng: &mut WaymarkRng) -> Vec<f64> {
         let waypoint = self.navigator.update([obs[0], obs[1]]);
-        let mut action = match &mut self.walker {
+        let mut action = match &self.walker {
             Walker::Ant(gait) => gait.act(obs, waypoint).to_vec(),
             Walker::Point => {
                 let (dx, dy) = (waypoint[0] - obs[0], waypoint[1] - obs[1]);
@@ -359,7 +375,7 @@ mod tests {
         let (mut obs, info) = env.reset(Some(seed), &ResetOptions::default()).unwrap();
         let mut rng = rng_from_seed(seed);
         let mut oracle = OracleNavigator::new(env.grid(), robot, gait, 0.2);
-        oracle.reset(info.goal_xy, &mut rng);
+        oracle.set_goal(info.goal_xy);
         loop {
             let step = env.step(&oracle.act(&obs, &mut rng)).unwrap();
             if step.terminated {
@@ -376,7 +392,7 @@ mod tests {
     fn oracle_ant_walks_medium_with_noise() {
         for seed in 0..2 {
             let steps = oracle_episode("medium", Robot::Ant, GaitParams::default(), seed);
-            // 100 measured episodes took 545 steps on average, at most 628.
+            // 100 measured episodes took 467 steps on average, at most 579.
             assert!(steps.is_some_and(|s| s < 800), "seed {seed}: {steps:?}");
         }
     }
@@ -391,7 +407,7 @@ mod tests {
     fn randomized_gaits_stay_in_their_box_and_vary() {
         let (low, high) = (GaitParams::RANDOM_LOW, GaitParams::RANDOM_HIGH);
         let fields: [fn(&GaitParams) -> f64; 6] =
-            [|p| p.frequency_hz, |p| p.hip_amplitude, |p| p.foot_lift, |p| p.stance_ankle, |p| p.kp, |p| p.kd];
+            [|p| p.phase_lead, |p| p.hip_amplitude, |p| p.foot_lift, |p| p.stance_ankle, |p| p.kp, |p| p.kd];
         let mut rng = rng_from_seed(3);
         let draws: Vec<GaitParams> = (0..1000).map(|_| GaitParams::randomized(&mut rng)).collect();
         for field in fields {

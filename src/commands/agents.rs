@@ -4,20 +4,17 @@
 use anyhow::Result;
 use clap::Subcommand;
 
-use waymark_agents::agent::default_config;
-use waymark_agents::preset::{Preset, BUILTIN};
-
-/// The agents this binary links. Each registers itself (typetag); this list only orders the
-/// listing, and `waymark agents NAME` works for any registered agent.
-const KNOWN_AGENTS: [&str; 1] = ["gcbc"];
+use waymark_agents::agent::{default_config, named_configs};
+use waymark_agents::preset::{Preset, BUILTIN, MAZE_SETTINGS};
 
 /// Lists agents, or prints one agent's default config as JSON.
 pub fn run_agents(name: Option<String>) -> Result<()> {
     match name {
         Some(name) => println!("{}", serde_json::to_string_pretty(&default_config(&name)?)?),
         None => {
-            for name in KNOWN_AGENTS {
-                println!("{name}");
+            // Every agent crate linked into this binary registers its named configurations.
+            for config in named_configs() {
+                println!("{:<12} {}", config.name, config.summary);
             }
             println!("(`waymark agents NAME` prints its default config; pass an edited copy as `waymark train FILE.json`)");
         }
@@ -31,6 +28,8 @@ pub enum PresetsCommand {
     List,
     /// Print a preset (built-in name or .toml file) as TOML.
     Show { name: String },
+    /// Print the per-maze agent settings `waymark train` applies to named agents.
+    Mazes,
 }
 
 pub fn run_presets(command: Option<PresetsCommand>) -> Result<()> {
@@ -45,6 +44,7 @@ pub fn run_presets(command: Option<PresetsCommand>) -> Result<()> {
             Some((_, text)) => print!("{text}"),
             None => print!("{}", toml::to_string(&Preset::load(&name).map_err(anyhow::Error::msg)?)?),
         },
+        PresetsCommand::Mazes => print!("{MAZE_SETTINGS}"),
     }
     Ok(())
 }

@@ -113,7 +113,7 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     let started = Instant::now();
     anyhow::ensure!(args.temperature.is_finite() && args.temperature >= 0.0, "--temperature must be a non-negative number");
-    let traces = run_episodes(&spec, agent.as_ref(), episodes, args.seed, args.temperature)?;
+    let traces = run_episodes(&spec, agent.as_ref(), episodes, args.seed, args.temperature, args.record.is_some())?;
     let seconds = started.elapsed().as_secs_f64();
     let num_tasks = probe.num_tasks();
     let per_task_success = task_counts(&traces, num_tasks).into_iter().map(|(n, s)| s as f64 / n as f64).collect();
@@ -164,8 +164,9 @@ fn start_episode(env: &mut MazeEnv, k: usize, seed: u64) -> Result<(Vec<f64>, Ve
     Ok((obs, info.goal_obs.iter().map(|v| *v as f32).collect(), trace))
 }
 
-/// Runs `episodes` episodes; the traces come back in episode order.
-pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u64, temperature: f64) -> Result<Vec<EpisodeTrace>> {
+/// Runs `episodes` episodes; the traces come back in episode order. With `diagnostics` the
+/// traces also hold the agent's value and subgoal at every step (for recordings).
+pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u64, temperature: f64, diagnostics: bool) -> Result<Vec<EpisodeTrace>> {
     let width = episodes.min(MAX_PARALLEL_ENVS);
     let mut slots: Vec<Option<Slot>> = Vec::with_capacity(width);
     for k in 0..width {
@@ -186,6 +187,18 @@ pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u6
             goals.extend_from_slice(&slot.goal);
         }
         let actions = agent.act(&observations, &goals, active.len(), temperature, &mut rng)?;
+        if diagnostics {
+            let values = agent.value(&observations, &goals, active.len())?;
+            let subgoals = agent.subgoals(&observations, &goals, active.len())?;
+            for (k, slot) in slots.iter_mut().filter_map(Option::as_mut).enumerate() {
+                if let Some(v) = &values {
+                    slot.trace.values.push(f64::from(v[k]));
+                }
+                if let Some(g) = &subgoals {
+                    slot.trace.subgoals.push([f64::from(g[k][0]), f64::from(g[k][1])]);
+                }
+            }
+        }
         let mut stepping: Vec<(&mut Slot, Vec<f64>)> = Vec::with_capacity(active.len());
         for (slot, action) in slots.iter_mut().filter_map(Option::as_mut).zip(actions) {
             stepping.push((slot, action.into_iter().map(f64::from).collect()));

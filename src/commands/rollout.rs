@@ -35,6 +35,10 @@ pub struct RolloutArgs {
     /// Std of the Gaussian noise added to the oracle's actions before clipping (D4RL: 0.2).
     #[arg(long, default_value_t = 0.2)]
     pub noise: f64,
+    /// The oracle's ant gait: the default parameters, or parameters drawn per episode from
+    /// `GaitParams::randomized` (what dataset collection does).
+    #[arg(long)]
+    pub random_gait: bool,
     /// Seed of the whole rollout; episode k derives its own seeds from it.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -117,8 +121,9 @@ fn run_episode(env: &mut MazeEnv, args: &RolloutArgs, k: usize, num_tasks: usize
     let options = ResetOptions { task: Some(k % num_tasks) };
     let (mut obs, info) = env.reset(Some(episode_seed), &options)?;
     let robot = env.robot();
-    let mut oracle = OracleNavigator::new(env.grid(), robot, GaitParams::default(), args.noise);
-    oracle.reset(info.goal_xy, &mut policy_rng);
+    let gait = if args.random_gait { GaitParams::randomized(&mut policy_rng) } else { GaitParams::default() };
+    let mut oracle = OracleNavigator::new(env.grid(), robot, gait, args.noise);
+    oracle.set_goal(info.goal_xy);
     let mut trace = EpisodeTrace::start(k, env, &obs, &info);
     loop {
         let action = match args.policy {

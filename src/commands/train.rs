@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use waymark::record::Recorder;
 use waymark_agents::agent::{config_from_json, default_config};
+use waymark_agents::preset::apply_maze_settings;
 use waymark_agents::nn::checkpoint;
 use waymark_agents::{Agent, AgentConfig, AgentContext, GoalBatch, GoalSampler, Preset};
 use waymark_datasets::cache::{cached_path, data_dir};
@@ -127,6 +128,14 @@ fn prepare_run(args: &TrainArgs, registry: &Registry, quiet: bool) -> Result<Run
     let mut agent = agent_config(&args.agent)?;
     agent.apply_preset(&preset);
     let spec = registry.spec(&args.env)?;
+    // A config file is taken as written; named agents get the settings tuned for the maze.
+    if !args.agent.ends_with(".json") {
+        let (tuned, applied) = apply_maze_settings(agent, &spec.config.maze.name)?;
+        if applied && !quiet {
+            eprintln!("{}: {} settings for the {} maze (`waymark presets mazes`)", args.env, tuned.name(), spec.config.maze.name);
+        }
+        agent = tuned;
+    }
     let dataset = match &args.dataset {
         Some(path) => path.clone(),
         None => {

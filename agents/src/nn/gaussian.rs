@@ -80,9 +80,19 @@ impl GaussianPolicy {
 
     /// `log pi(actions | inputs)`, shape `(batch)`, differentiable.
     pub fn log_prob(&self, inputs: &Tensor, actions: &Tensor) -> Result<Tensor, NnError> {
-        let mean = self.mean.forward(inputs)?;
+        self.log_prob_at(&self.mean(inputs)?, actions)
+    }
+
+    /// The mean actions, `(batch, action_dim)`, differentiable.
+    pub fn mean(&self, inputs: &Tensor) -> Result<Tensor, NnError> {
+        self.mean.forward(inputs)
+    }
+
+    /// `log pi(actions)` for a Gaussian at `mean` (from [`GaussianPolicy::mean`]) with this
+    /// policy's std.
+    pub fn log_prob_at(&self, mean: &Tensor, actions: &Tensor) -> Result<Tensor, NnError> {
         let log_std = self.log_std()?;
-        let z = (actions - &mean)?.broadcast_div(&log_std.exp()?)?;
+        let z = (actions - mean)?.broadcast_div(&log_std.exp()?)?;
         let per_dim = (z.sqr()? * -0.5)?.broadcast_sub(&log_std)?;
         Ok((per_dim.sum(1)? - HALF_LOG_TWO_PI * self.action_dim() as f64)?)
     }
@@ -92,23 +102,31 @@ impl GaussianPolicy {
         self.mean.forward_detached(inputs)
     }
 
-    /// Actions `mean + temperature * std * N(0, 1)` clipped to [-1, 1], one row per input row;
-    /// temperature 0 gives the mean (the evaluation protocol). Noise comes from `rng`.
-    pub fn act(&self, inputs: &Tensor, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, NnError> {
+    /// Draws `mean + temperature * std * N(0, 1)`, one row per input row, unclipped (HIQL's
+    /// subgoals); temperature 0 gives the mean. Noise comes from `rng`.
+    pub fn sample(&self, inputs: &Tensor, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, NnError> {
         let mean = self.mode(inputs)?.to_vec2::<f32>()?;
+        if temperature == 0.0 {
+            return Ok(mean);
+        }
         let std: Vec<f32> = self.log_std()?.exp()?.to_vec1::<f32>()?;
         Ok(mean
             .into_iter()
             .map(|row| {
-                row.iter()
-                    .zip(&std)
-                    .map(|(m, s)| {
-                        let noise = if temperature > 0.0 { waymark_envs::rng::standard_normal(rng) * temperature } else { 0.0 };
-                        (*m as f64 + noise * *s as f64).clamp(-1.0, 1.0) as f32
-                    })
-                    .collect()
+                let noisy = row.iter().zip(&std);
+                noisy.map(|(m, s)| (*m as f64 + waymark_envs::rng::standard_normal(rng) * temperature * *s as f64) as f32).collect()
             })
             .collect())
+    }
+
+    /// Actions: [`GaussianPolicy::sample`] clipped to [-1, 1]; temperature 0 gives the mean (the
+    /// evaluation protocol).
+    pub fn act(&self, inputs: &Tensor, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, NnError> {
+        let mut rows = self.sample(inputs, temperature, rng)?;
+        for a in rows.iter_mut().flatten() {
+            *a = a.clamp(-1.0, 1.0);
+        }
+        Ok(rows)
     }
 
     /// Mean of the (clipped) std over action dimensions, for logging.

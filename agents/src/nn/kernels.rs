@@ -237,8 +237,8 @@ fn hidden_forward_rows(
         }
         if let Some((gamma, beta)) = params.layer_norm {
             let xr = &mut xhat[r * width..(r + 1) * width];
-            let mean = or.iter().sum::<f32>() / width as f32;
-            let var = or.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / width as f32;
+            let mean = lane_sum(or, |v| v) / width as f32;
+            let var = lane_sum(or, |v| (v - mean) * (v - mean)) / width as f32;
             let inv = 1.0 / (var + LAYER_NORM_EPS).sqrt();
             rstd[r] = inv;
             for (((ov, xv), g), b) in or.iter_mut().zip(xr.iter_mut()).zip(gamma).zip(beta) {
@@ -248,6 +248,46 @@ fn hidden_forward_rows(
             }
         }
     }
+}
+
+/// Independent accumulators of the row reductions: one AVX-512 register of f32. A plain
+/// `.sum()` is one serial chain of dependent adds, which at width 64 made LayerNorm's two
+/// reductions half of a small network's step.
+const LANES: usize = 16;
+
+/// `sum_i f(x_i)` in [`LANES`] accumulators, so it vectorises.
+#[inline(always)]
+fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let chunks = x.chunks_exact(LANES);
+    let tail: f32 = chunks.remainder().iter().map(|&v| f(v)).sum();
+    for chunk in chunks {
+        for (a, &v) in acc.iter_mut().zip(chunk) {
+            *a += f(v);
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+/// `(sum_i g_i w_i, sum_i g_i w_i x_i)` in [`LANES`] accumulators (LayerNorm backward).
+#[inline(always)]
+fn lane_dot_sums(g: &[f32], w: &[f32], x: &[f32]) -> (f32, f32) {
+    let (mut a, mut b) = ([0.0f32; LANES], [0.0f32; LANES]);
+    let n = g.len() / LANES * LANES;
+    for start in (0..n).step_by(LANES) {
+        for l in 0..LANES {
+            let d = g[start + l] * w[start + l];
+            a[l] += d;
+            b[l] += d * x[start + l];
+        }
+    }
+    let (mut sa, mut sb) = (a.iter().sum::<f32>(), b.iter().sum::<f32>());
+    for i in n..g.len() {
+        let d = g[i] * w[i];
+        sa += d;
+        sb += d * x[i];
+    }
+    (sa, sb)
 }
 
 /// Column sums of the gradients of a hidden layer's own parameters.
@@ -321,17 +361,13 @@ fn hidden_backward_rows(params: HiddenParams<'_>, width: usize, cache: HiddenCac
         if let Some((gamma, _)) = params.layer_norm {
             let xr = &xhat[span.clone()];
             // dxhat = dout * gamma; dh = rstd * (dxhat - mean(dxhat) - xhat * mean(dxhat * xhat))
-            let mut mean_dx = 0.0f32;
-            let mut mean_dxx = 0.0f32;
-            for ((((g, x), ga), dg), dbt) in gr.iter().zip(xr).zip(gamma).zip(dgamma.iter_mut()).zip(dbeta.iter_mut()) {
+            for (((g, x), dg), dbt) in gr.iter().zip(xr).zip(dgamma.iter_mut()).zip(dbeta.iter_mut()) {
                 *dg += g * x;
                 *dbt += g;
-                let d = g * ga;
-                mean_dx += d;
-                mean_dxx += d * x;
             }
-            mean_dx /= width as f32;
-            mean_dxx /= width as f32;
+            let (sum_dx, sum_dxx) = lane_dot_sums(gr, gamma, xr);
+            let mean_dx = sum_dx / width as f32;
+            let mean_dxx = sum_dxx / width as f32;
             let inv = rstd[r];
             for ((g, x), ga) in gr.iter_mut().zip(xr).zip(gamma) {
                 *g = inv * (*g * ga - mean_dx - x * mean_dxx);

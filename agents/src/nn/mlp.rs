@@ -171,6 +171,14 @@ impl Mlp {
         Ok(x.apply_op2(self.params.as_tensor(), op)?)
     }
 
+    /// `y = mlp(x)` differentiable w.r.t. `x` only: the parameters are constants (a critic
+    /// scoring an actor's actions).
+    pub fn forward_frozen(&self, x: &Tensor) -> Result<Tensor, NnError> {
+        self.check_input(x)?;
+        let op = self.op(true);
+        Ok(x.apply_op2(&self.params.as_tensor().detach(), op)?)
+    }
+
     /// `y = mlp(x)` outside the autograd graph (targets, acting).
     pub fn forward_detached(&self, x: &Tensor) -> Result<Tensor, NnError> {
         self.check_input(x)?;

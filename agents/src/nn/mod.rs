@@ -6,12 +6,15 @@
 //! - [`adam`]: plain Adam over named parameter groups,
 //! - [`gaussian`]: the Gaussian policy head (state-independent log-std),
 //! - [`value`]: value ensembles with Polyak-averaged targets,
+//! - [`goal_value`]: the action-free `V(s, g)` of HIQL and GCIVL, HIQL's goal representation,
+//!   and the IVL value loss,
 //! - [`losses`]: expectile regression and AWR weights,
 //! - [`checkpoint`]: safetensors files written atomically.
 
 pub mod adam;
 pub mod checkpoint;
 pub mod gaussian;
+pub mod goal_value;
 pub mod init;
 pub mod kernels;
 pub mod losses;
@@ -22,6 +25,7 @@ pub use adam::{Adam, AdamConfig};
 pub use gaussian::{GaussianPolicy, GaussianPolicyConfig};
 pub use kernels::Activation;
 pub use mlp::{Mlp, MlpSpec};
+pub use goal_value::{GoalRepConfig, GoalValue, GoalValueConfig};
 pub use value::ValueEnsemble;
 
 /// Errors of the learning core.

@@ -29,6 +29,11 @@ impl ValueEnsemble {
         self.online.iter().map(|m| Ok(m.forward(x)?.squeeze(1)?)).collect()
     }
 
+    /// Online values differentiable w.r.t. `x` only (DDPG-style actor losses).
+    pub fn values_frozen(&self, x: &Tensor) -> Result<Vec<Tensor>, NnError> {
+        self.online.iter().map(|m| Ok(m.forward_frozen(x)?.squeeze(1)?)).collect()
+    }
+
     /// Online values outside the graph.
     pub fn values_detached(&self, x: &Tensor) -> Result<Vec<Tensor>, NnError> {
         self.online.iter().map(|m| Ok(m.forward_detached(x)?.squeeze(1)?)).collect()
@@ -42,8 +47,7 @@ impl ValueEnsemble {
     /// `target <- tau * online + (1 - tau) * target` (tau = 0.005 in HIQL/OGBench).
     pub fn update_targets(&self, tau: f64) -> Result<(), NnError> {
         for (online, target) in self.online.iter().zip(&self.target) {
-            let mixed = ((online.params().as_tensor() * tau)? + (target.params().as_tensor() * (1.0 - tau))?)?;
-            target.params().set(&mixed)?;
+            polyak(online, target, tau)?;
         }
         Ok(())
     }
@@ -57,6 +61,12 @@ impl ValueEnsemble {
     pub fn target_params(&self, prefix: &str) -> Vec<(String, Var)> {
         self.target.iter().enumerate().map(|(i, m)| (format!("{prefix}.{i}"), m.params().clone())).collect()
     }
+}
+
+/// `target <- tau * online + (1 - tau) * target`.
+pub fn polyak(online: &Mlp, target: &Mlp, tau: f64) -> Result<(), NnError> {
+    let mixed = ((online.params().as_tensor() * tau)? + (target.params().as_tensor() * (1.0 - tau))?)?;
+    Ok(target.params().set(&mixed)?)
 }
 
 #[cfg(test)]

@@ -1,0 +1,224 @@
+//! GCIQL, OGBench's Q-based goal-conditioned IQL (reference §2.6): a value `V(s, g)` fitted by
+//! expectile regression toward `min_i Q_targ_i(s, a, g)`, a double critic `Q(s, a, g)` fitted
+//! toward `r + gamma V(s', g)`, and a DDPG+BC actor. This is not the "GC-IQL" of the HIQL paper
+//! and QPHIL's table, which is action-free ([`crate::gcivl`]).
+//!
+//! Defaults are OGBench's `gciql` config: expectile 0.9, alpha 0.3, all networks 512 x 3, the
+//! actor's std fixed at 1, actor goals a uniform future state of the trajectory.
+
+use std::collections::HashMap;
+
+use candle_core::Tensor;
+use serde::{Deserialize, Serialize};
+use waymark_agents::agent::{group_tensors, load_groups, rows_tensor, scalar_mean, NamedConfig};
+use waymark_agents::nn::goal_value::{mean_of, min_of};
+use waymark_agents::nn::losses::{ddpg_bc_loss, expectile_loss};
+use waymark_agents::nn::{Activation, Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, Mlp, MlpSpec, ValueEnsemble};
+use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
+use waymark_envs::rng::{rng_from_seed, WaymarkRng};
+
+/// GCIQL's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GciqlConfig {
+    /// Hidden widths of `V(s, g)` (GELU + LayerNorm; OGBench: 512 x 3).
+    pub value_hidden: Vec<usize>,
+    /// Hidden widths of each critic `Q(s, a, g)` (GELU + LayerNorm; 512 x 3).
+    pub critic_hidden: Vec<usize>,
+    /// Critic ensemble members (2; the value regresses toward their minimum).
+    pub critic_members: usize,
+    /// The actor `pi(a | s, g)` (OGBench: 512 x 3, `const_std`).
+    pub actor: GaussianPolicyConfig,
+    /// One Adam over all parameters (lr 3e-4).
+    pub optimizer: AdamConfig,
+    /// Goal sampling; its `discount` is also the critic's discount.
+    pub sampler: GoalSamplerConfig,
+    /// Expectile of the value regression (0.9).
+    pub expectile: f64,
+    /// Weight of the behaviour-cloning term of the DDPG+BC actor loss (0.3).
+    pub alpha: f64,
+    /// Polyak rate of the target critics (0.005).
+    pub target_update_rate: f64,
+}
+
+impl Default for GciqlConfig {
+    fn default() -> GciqlConfig {
+        GciqlConfig {
+            value_hidden: vec![512, 512, 512],
+            critic_hidden: vec![512, 512, 512],
+            critic_members: 2,
+            actor: GaussianPolicyConfig { hidden: vec![512, 512, 512], learned_log_std: false, ..GaussianPolicyConfig::default() },
+            optimizer: AdamConfig::default(),
+            sampler: GoalSamplerConfig::default(),
+            expectile: 0.9,
+            alpha: 0.3,
+            target_update_rate: 0.005,
+        }
+    }
+}
+
+inventory::submit! {
+    NamedConfig {
+        name: "gciql",
+        summary: "OGBench's Q-based GC-IQL: expectile V toward min Q, double critic, DDPG+BC actor",
+        make: || Box::new(GciqlConfig::default()),
+    }
+}
+
+fn value_spec(input: usize, hidden: &[usize]) -> MlpSpec {
+    MlpSpec { input, hidden: hidden.to_vec(), output: 1, activation: Activation::Gelu, layer_norm: true, output_init_scale: 1.0 }
+}
+
+#[typetag::serde(name = "gciql")]
+impl AgentConfig for GciqlConfig {
+    fn name(&self) -> &str {
+        "gciql"
+    }
+
+    fn sampler(&self) -> GoalSamplerConfig {
+        self.sampler.clone()
+    }
+
+    fn apply_preset(&mut self, preset: &Preset) {
+        if let Some(hidden) = &preset.actor_hidden {
+            self.actor.hidden = hidden.clone();
+        }
+        if let Some(hidden) = &preset.value_hidden {
+            self.value_hidden = hidden.clone();
+            self.critic_hidden = hidden.clone();
+        }
+    }
+
+    fn build(&self, ctx: &AgentContext) -> Result<Box<dyn Agent>, AgentError> {
+        let mut rng = rng_from_seed(ctx.seed);
+        let value = Mlp::new(value_spec(ctx.obs_dim + ctx.goal_dim, &self.value_hidden), &mut rng)?;
+        let critic_input = ctx.obs_dim + ctx.goal_dim + ctx.action_dim;
+        let critic = ValueEnsemble::new(value_spec(critic_input, &self.critic_hidden), self.critic_members, &mut rng)?;
+        let actor = GaussianPolicy::new(self.actor.clone(), ctx.obs_dim + ctx.goal_dim, ctx.action_dim, &mut rng)?;
+        let mut params = vec![("value".to_string(), value.params().clone())];
+        params.extend(critic.params("critic"));
+        params.extend(actor.params("actor"));
+        let optimizer = Adam::new(self.optimizer.clone(), params);
+        Ok(Box::new(Gciql { config: self.clone(), value, critic, actor, optimizer }))
+    }
+
+    fn clone_box(&self) -> Box<dyn AgentConfig> {
+        Box::new(self.clone())
+    }
+}
+
+/// A GCIQL agent.
+pub struct Gciql {
+    config: GciqlConfig,
+    /// `V(s, g)`, no target copy (OGBench).
+    value: Mlp,
+    /// `Q_i(s, a, g)` with Polyak targets.
+    critic: ValueEnsemble,
+    actor: GaussianPolicy,
+    optimizer: Adam,
+}
+
+/// The value loss: `expectile(q - V(s, g))` with `q = min_i Q_targ_i(s, a, g)`.
+pub fn gciql_value_loss(v: &Tensor, target_q: &Tensor, expectile: f64) -> Result<Tensor, AgentError> {
+    let diff = (target_q - v)?;
+    Ok(expectile_loss(&diff, &diff, expectile)?)
+}
+
+/// The critic loss: `sum_i mean((Q_i(s, a, g) - (r + gamma * mask * V(s', g)))^2)`.
+pub fn gciql_critic_loss(q: &[Tensor], rewards: &Tensor, masks: &Tensor, next_v: &Tensor, discount: f64) -> Result<Tensor, AgentError> {
+    let target = (rewards + ((masks * discount)? * next_v)?)?.detach();
+    let mut loss: Option<Tensor> = None;
+    for q_i in q {
+        let term = (q_i - &target)?.sqr()?.mean_all()?;
+        loss = Some(match loss {
+            Some(l) => (l + term)?,
+            None => term,
+        });
+    }
+    loss.ok_or_else(|| AgentError::Invalid("GCIQL needs at least one critic".into()))
+}
+
+impl Gciql {
+    fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
+        let n = batch.size;
+        let obs = rows_tensor(&batch.observations, n)?;
+        let next_obs = rows_tensor(&batch.next_observations, n)?;
+        let value_goals = rows_tensor(&batch.value_goals, n)?;
+        let actor_goals = rows_tensor(&batch.actor_goals, n)?;
+        let actions = rows_tensor(&batch.actions, n)?;
+        let rewards = waymark_agents::nn::tensor(batch.rewards.clone(), n)?;
+        let masks = waymark_agents::nn::tensor(batch.masks.clone(), n)?;
+
+        let state_goal = Tensor::cat(&[&obs, &value_goals], 1)?;
+        let critic_input = Tensor::cat(&[&state_goal, &actions], 1)?;
+        let v = self.value.forward(&state_goal)?.squeeze(1)?;
+        let target_q = min_of(&self.critic.target_values(&critic_input)?)?;
+        let value_loss = gciql_value_loss(&v, &target_q, self.config.expectile)?;
+
+        let next_v = self.value.forward_detached(&Tensor::cat(&[&next_obs, &value_goals], 1)?)?.squeeze(1)?;
+        let q = self.critic.values(&critic_input)?;
+        let critic_loss = gciql_critic_loss(&q, &rewards, &masks, &next_v, self.config.sampler.discount)?;
+
+        // DDPG+BC: the critic scores the policy's mean action (gradient into the actor only).
+        let actor_input = Tensor::cat(&[&obs, &actor_goals], 1)?;
+        let mean = self.actor.mean(&actor_input)?;
+        let policy_action = mean.clamp(-1f32, 1f32)?;
+        let q_pi = min_of(&self.critic.values_frozen(&Tensor::cat(&[&actor_input, &policy_action], 1)?)?)?;
+        let log_prob = self.actor.log_prob_at(&mean, &actions)?;
+        let actor_loss = ddpg_bc_loss(&q_pi, &log_prob, self.config.alpha)?;
+
+        let metrics = vec![
+            ("value/loss".to_string(), scalar_mean(&value_loss)?),
+            ("value/mean".to_string(), scalar_mean(&v)?),
+            ("critic/loss".to_string(), scalar_mean(&critic_loss)?),
+            ("critic/q_mean".to_string(), scalar_mean(&mean_of(&q)?)?),
+            ("actor/loss".to_string(), scalar_mean(&actor_loss)?),
+            ("actor/q_pi".to_string(), scalar_mean(&q_pi)?),
+            ("actor/log_prob".to_string(), scalar_mean(&log_prob)?),
+        ];
+        Ok((((value_loss + critic_loss)? + actor_loss)?, metrics))
+    }
+}
+
+impl Agent for Gciql {
+    fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
+        let (loss, mut metrics) = self.loss(batch)?;
+        let grads = loss.backward()?;
+        let norms = self.optimizer.step(&grads)?;
+        // OGBench averages the target critics toward the updated parameters.
+        self.critic.update_targets(self.config.target_update_rate)?;
+        metrics.extend(norms.into_iter().map(|(group, norm)| (format!("{group}/grad_norm"), norm)));
+        Ok(metrics)
+    }
+
+    fn validate(&self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
+        Ok(self.loss(batch)?.1)
+    }
+
+    fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        let input = Tensor::cat(&[&rows_tensor(observations, rows)?, &rows_tensor(goals, rows)?], 1)?;
+        Ok(self.actor.act(&input, temperature, rng)?)
+    }
+
+    fn value(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<f32>>, AgentError> {
+        let input = Tensor::cat(&[&rows_tensor(observations, rows)?, &rows_tensor(goals, rows)?], 1)?;
+        Ok(Some(self.value.forward_detached(&input)?.squeeze(1)?.to_vec1::<f32>()?))
+    }
+
+    fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
+        let mut tensors = vec![("value".to_string(), self.value.params().as_tensor().clone())];
+        tensors.extend(group_tensors(&self.critic.params("critic")));
+        tensors.extend(group_tensors(&self.critic.target_params("critic_target")));
+        tensors.extend(group_tensors(&self.actor.params("actor")));
+        tensors.extend(self.optimizer.state()?);
+        Ok(tensors)
+    }
+
+    fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
+        load_groups(&[("value".to_string(), self.value.params().clone())], tensors)?;
+        load_groups(&self.critic.params("critic"), tensors)?;
+        load_groups(&self.critic.target_params("critic_target"), tensors)?;
+        load_groups(&self.actor.params("actor"), tensors)?;
+        Ok(self.optimizer.load_state(tensors)?)
+    }
+}

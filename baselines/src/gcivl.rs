@@ -1,0 +1,175 @@
+//! GCIVL, the action-free goal-conditioned IQL that the HIQL paper and QPHIL's table call
+//! "GC-IQL" (reference §2.1: the HIQL repository's `IQL` run is its HIQL learner with
+//! `use_waypoints = 0`; OGBench names the same algorithm GCIVL). A double `V(s, g)` learned
+//! by expectile regression toward `r + gamma V_targ(s', g)` (no Q function, no actions in the
+//! value), and a flat actor extracted by AWR with the advantage `V(s', g) - V(s, g)`.
+//!
+//! Defaults are the HIQL repository's AntMaze `IQL` command: expectile 0.9, AWR temperature 3,
+//! value 512 x 3 GELU + LayerNorm, actor ReLU 256 x 2, actor goals a uniform future state of the
+//! trajectory (w.p. 0.7) or a random dataset state (w.p. 0.3).
+
+use std::collections::HashMap;
+
+use candle_core::Tensor;
+use serde::{Deserialize, Serialize};
+use waymark_agents::agent::{concat_rows, group_tensors, load_groups, rows_tensor, scalar_mean, NamedConfig};
+use waymark_agents::nn::goal_value::{ivl_value_loss, IvlBatch};
+use waymark_agents::nn::losses::awr_loss;
+use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalValue, GoalValueConfig};
+use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
+use waymark_envs::rng::{rng_from_seed, WaymarkRng};
+
+/// GCIVL's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GcivlConfig {
+    /// `V(s, g)`: 512 x 3, two members, the goal read raw.
+    pub value: GoalValueConfig,
+    /// The actor `pi(a | s, g)`.
+    pub actor: GaussianPolicyConfig,
+    /// One Adam over all parameters (HIQL: lr 3e-4).
+    pub optimizer: AdamConfig,
+    /// Goal sampling; its `discount` is also the value's discount.
+    pub sampler: GoalSamplerConfig,
+    /// Expectile of the value regression (HIQL's `IQL` run: 0.9).
+    pub expectile: f64,
+    /// AWR inverse temperature `beta` of the actor (HIQL's `IQL` run: 3).
+    pub temperature: f64,
+    /// Polyak rate of the target value (0.005).
+    pub target_update_rate: f64,
+}
+
+impl Default for GcivlConfig {
+    fn default() -> GcivlConfig {
+        GcivlConfig {
+            value: GoalValueConfig::default(),
+            actor: GaussianPolicyConfig::default(),
+            optimizer: AdamConfig::default(),
+            sampler: GoalSamplerConfig { actor_p_trajgoal: 0.7, actor_p_randomgoal: 0.3, ..GoalSamplerConfig::default() },
+            expectile: 0.9,
+            temperature: 3.0,
+            target_update_rate: 0.005,
+        }
+    }
+}
+
+inventory::submit! {
+    NamedConfig {
+        name: "gcivl",
+        summary: "GC-IQL as the HIQL paper and QPHIL's table run it: action-free IQL value, AWR actor (OGBench's GCIVL)",
+        make: || Box::new(GcivlConfig::default()),
+    }
+}
+
+#[typetag::serde(name = "gcivl")]
+impl AgentConfig for GcivlConfig {
+    fn name(&self) -> &str {
+        "gcivl"
+    }
+
+    fn sampler(&self) -> GoalSamplerConfig {
+        self.sampler.clone()
+    }
+
+    fn apply_preset(&mut self, preset: &Preset) {
+        if let Some(hidden) = &preset.actor_hidden {
+            self.actor.hidden = hidden.clone();
+        }
+        if let Some(hidden) = &preset.value_hidden {
+            self.value.hidden = hidden.clone();
+        }
+    }
+
+    fn build(&self, ctx: &AgentContext) -> Result<Box<dyn Agent>, AgentError> {
+        let mut rng = rng_from_seed(ctx.seed);
+        let value = GoalValue::new(&self.value, ctx.obs_dim, ctx.goal_dim, &mut rng)?;
+        let actor = GaussianPolicy::new(self.actor.clone(), ctx.obs_dim + ctx.goal_dim, ctx.action_dim, &mut rng)?;
+        let mut params = value.params("value");
+        params.extend(actor.params("actor"));
+        let optimizer = Adam::new(self.optimizer.clone(), params);
+        Ok(Box::new(Gcivl { config: self.clone(), value, actor, optimizer }))
+    }
+
+    fn clone_box(&self) -> Box<dyn AgentConfig> {
+        Box::new(self.clone())
+    }
+}
+
+/// A GCIVL agent.
+pub struct Gcivl {
+    config: GcivlConfig,
+    value: GoalValue,
+    actor: GaussianPolicy,
+    optimizer: Adam,
+}
+
+impl Gcivl {
+    /// The total loss and its metrics.
+    fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
+        let n = batch.size;
+        let obs = rows_tensor(&batch.observations, n)?;
+        let next_obs = rows_tensor(&batch.next_observations, n)?;
+        let value_goals = rows_tensor(&batch.value_goals, n)?;
+        let actor_goals = rows_tensor(&batch.actor_goals, n)?;
+        let rewards = waymark_agents::nn::tensor(batch.rewards.clone(), n)?;
+        let masks = waymark_agents::nn::tensor(batch.masks.clone(), n)?;
+        let ivl = IvlBatch { observations: &obs, next_observations: &next_obs, goals: &value_goals, rewards: &rewards, masks: &masks };
+        let value = ivl_value_loss(&self.value, &ivl, self.config.sampler.discount, self.config.expectile)?;
+
+        let adv = (self.value.mean_value_detached(&next_obs, &actor_goals)? - self.value.mean_value_detached(&obs, &actor_goals)?)?;
+        let actions = rows_tensor(&batch.actions, n)?;
+        let log_prob = self.actor.log_prob(&concat_rows(&batch.observations, &batch.actor_goals, n)?, &actions)?;
+        let (actor_loss, weights) = awr_loss(&log_prob, &adv, self.config.temperature)?;
+
+        let metrics = vec![
+            ("value/loss".to_string(), scalar_mean(&value.loss)?),
+            ("value/mean".to_string(), value.value_mean),
+            ("value/advantage".to_string(), value.advantage_mean),
+            ("actor/loss".to_string(), scalar_mean(&actor_loss)?),
+            ("actor/advantage".to_string(), scalar_mean(&adv)?),
+            ("actor/awr_weight".to_string(), scalar_mean(&weights)?),
+            ("actor/std".to_string(), self.actor.mean_std()?),
+        ];
+        Ok(((value.loss + actor_loss)?, metrics))
+    }
+}
+
+impl Agent for Gcivl {
+    fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
+        let (loss, mut metrics) = self.loss(batch)?;
+        let grads = loss.backward()?;
+        // The HIQL repository averages the target toward the pre-update parameters.
+        self.value.update_targets(self.config.target_update_rate)?;
+        let norms = self.optimizer.step(&grads)?;
+        metrics.extend(norms.into_iter().map(|(group, norm)| (format!("{group}/grad_norm"), norm)));
+        Ok(metrics)
+    }
+
+    fn validate(&self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
+        Ok(self.loss(batch)?.1)
+    }
+
+    fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        Ok(self.actor.act(&concat_rows(observations, goals, rows)?, temperature, rng)?)
+    }
+
+    fn value(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<f32>>, AgentError> {
+        let v = self.value.mean_value_detached(&rows_tensor(observations, rows)?, &rows_tensor(goals, rows)?)?;
+        Ok(Some(v.to_vec1::<f32>()?))
+    }
+
+    fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
+        let mut tensors = group_tensors(&self.actor.params("actor"));
+        tensors.extend(group_tensors(&self.value.params("value")));
+        tensors.extend(group_tensors(&self.value.target_params("value_target")));
+        tensors.extend(self.optimizer.state()?);
+        Ok(tensors)
+    }
+
+    fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
+        load_groups(&self.actor.params("actor"), tensors)?;
+        load_groups(&self.value.params("value"), tensors)?;
+        load_groups(&self.value.target_params("value_target"), tensors)?;
+        Ok(self.optimizer.load_state(tensors)?)
+    }
+}

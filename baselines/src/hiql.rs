@@ -1,0 +1,318 @@
+//! HIQL (Park et al. 2023), hierarchical implicit Q-learning, as its repository runs it on
+//! AntMaze (reference §2.1-2.5), and HGCBC, the same hierarchy with advantage weighting off.
+//!
+//! One action-free value `V(s, g)` (double V, expectile 0.7) trains two policies by AWR:
+//! - the high policy `pi_h(z | s, g)` proposes the subgoal `k` steps ahead, weighted by
+//!   `V(s_{t+k}, g) - V(s, g)`. With the goal representation (`value.goal_rep`), `z` is
+//!   `phi(s, s_{t+k})`, a 10-dim vector of length `sqrt(10)` that the value also reads its goals
+//!   through; without it, `z` is the state offset `s_{t+k} - s`;
+//! - the low policy `pi_l(a | s, z)` walks to the subgoal, weighted by
+//!   `V(s', s_{t+k}) - V(s, s_{t+k})`; it reads `phi` with a stop-gradient.
+//!
+//! At inference the high policy is queried at every step, as the reference does.
+//!
+//! Named configurations: `hiql`, `hiql-norep` (no representation) and `hgcbc` (both AWR
+//! temperatures 0, no representation, no random high-level goals: the HIQL repository's HGCBC
+//! command). With both temperatures 0 and no representation the value has no use, so HGCBC
+//! does not train one.
+
+use std::collections::HashMap;
+
+use candle_core::{Tensor, Var};
+use serde::{Deserialize, Serialize};
+use waymark_agents::agent::{group_tensors, load_groups, rows_tensor, scalar_mean, NamedConfig};
+use waymark_agents::nn::goal_value::{ivl_value_loss, length_normalize, IvlBatch};
+use waymark_agents::nn::losses::awr_loss;
+use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalRepConfig, GoalValue, GoalValueConfig};
+use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
+use waymark_envs::rng::{rng_from_seed, WaymarkRng};
+
+/// HIQL's settings; defaults are the HIQL repository's AntMaze command.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HiqlConfig {
+    /// The name runs and tables show (`hiql`, `hiql-norep`, `hgcbc`).
+    pub name: String,
+    /// `V(s, g)`: 512 x 3, two members, with the 10-dim goal representation (512 x 3).
+    pub value: GoalValueConfig,
+    /// The low policy `pi_l(a | s, z)`.
+    pub low_actor: GaussianPolicyConfig,
+    /// The high policy `pi_h(z | s, g)` (raw goal input, no encoder).
+    pub high_actor: GaussianPolicyConfig,
+    /// One Adam over all parameters (lr 3e-4).
+    pub optimizer: AdamConfig,
+    /// Goal sampling: `subgoal_steps` is `k` (25; 50 on ultra, 100 on extreme), the actor goal
+    /// probabilities give the high-level goals (random w.p. `actor_p_randomgoal` = 0.3), and
+    /// `discount` is the value's discount.
+    pub sampler: GoalSamplerConfig,
+    /// Expectile of the value regression (0.7).
+    pub expectile: f64,
+    /// AWR inverse temperature of the low policy (1; 0 turns weighting off).
+    pub low_temperature: f64,
+    /// AWR inverse temperature of the high policy (1).
+    pub high_temperature: f64,
+    /// Polyak rate of the target value (0.005).
+    pub target_update_rate: f64,
+}
+
+impl Default for HiqlConfig {
+    fn default() -> HiqlConfig {
+        HiqlConfig {
+            name: "hiql".into(),
+            value: GoalValueConfig { goal_rep: Some(GoalRepConfig::default()), ..GoalValueConfig::default() },
+            low_actor: GaussianPolicyConfig::default(),
+            high_actor: GaussianPolicyConfig::default(),
+            optimizer: AdamConfig::default(),
+            sampler: GoalSamplerConfig {
+                actor_p_trajgoal: 0.7,
+                actor_p_randomgoal: 0.3,
+                subgoal_steps: Some(25),
+                ..GoalSamplerConfig::default()
+            },
+            expectile: 0.7,
+            low_temperature: 1.0,
+            high_temperature: 1.0,
+            target_update_rate: 0.005,
+        }
+    }
+}
+
+impl HiqlConfig {
+    /// HIQL without the goal representation: the value and the low policy read raw goals and the
+    /// high policy predicts state offsets.
+    pub fn without_representation() -> HiqlConfig {
+        let mut config = HiqlConfig { name: "hiql-norep".into(), ..HiqlConfig::default() };
+        config.value.goal_rep = None;
+        config
+    }
+
+    /// HGCBC: HIQL's hierarchy trained by plain behaviour cloning.
+    pub fn hgcbc() -> HiqlConfig {
+        let mut config = HiqlConfig { name: "hgcbc".into(), low_temperature: 0.0, high_temperature: 0.0, ..HiqlConfig::without_representation() };
+        config.sampler.actor_p_trajgoal = 1.0;
+        config.sampler.actor_p_randomgoal = 0.0;
+        config
+    }
+
+    /// Whether the value function feeds anything: an advantage weight or the representation.
+    fn needs_value(&self) -> bool {
+        self.low_temperature != 0.0 || self.high_temperature != 0.0 || self.value.goal_rep.is_some()
+    }
+}
+
+inventory::submit! {
+    NamedConfig { name: "hiql", summary: "HIQL with its 10-dim goal representation", make: || Box::new(HiqlConfig::default()) }
+}
+inventory::submit! {
+    NamedConfig { name: "hiql-norep", summary: "HIQL without the goal representation (subgoals are states)", make: || Box::new(HiqlConfig::without_representation()) }
+}
+inventory::submit! {
+    NamedConfig { name: "hgcbc", summary: "HIQL's hierarchy with advantage weighting off (hierarchical GCBC)", make: || Box::new(HiqlConfig::hgcbc()) }
+}
+
+#[typetag::serde(name = "hiql")]
+impl AgentConfig for HiqlConfig {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn sampler(&self) -> GoalSamplerConfig {
+        self.sampler.clone()
+    }
+
+    fn apply_preset(&mut self, preset: &Preset) {
+        if let Some(hidden) = &preset.actor_hidden {
+            self.low_actor.hidden = hidden.clone();
+            self.high_actor.hidden = hidden.clone();
+        }
+        if let Some(hidden) = &preset.value_hidden {
+            self.value.hidden = hidden.clone();
+            if let Some(rep) = &mut self.value.goal_rep {
+                rep.hidden = hidden.clone();
+            }
+        }
+    }
+
+    fn build(&self, ctx: &AgentContext) -> Result<Box<dyn Agent>, AgentError> {
+        if self.sampler.subgoal_steps.is_none() {
+            return Err(AgentError::Invalid("HIQL needs sampler.subgoal_steps (k)".into()));
+        }
+        let mut rng = rng_from_seed(ctx.seed);
+        let value = if self.needs_value() { Some(GoalValue::new(&self.value, ctx.obs_dim, ctx.goal_dim, &mut rng)?) } else { None };
+        let subgoal_dim = value.as_ref().and_then(GoalValue::goal_rep_dim).unwrap_or(ctx.obs_dim);
+        let low_actor = GaussianPolicy::new(self.low_actor.clone(), ctx.obs_dim + subgoal_dim, ctx.action_dim, &mut rng)?;
+        let high_actor = GaussianPolicy::new(self.high_actor.clone(), ctx.obs_dim + ctx.goal_dim, subgoal_dim, &mut rng)?;
+        let agent = Hiql { config: self.clone(), value, low_actor, high_actor, optimizer: Adam::new(self.optimizer.clone(), Vec::new()) };
+        let optimizer = Adam::new(self.optimizer.clone(), agent.trained_groups());
+        Ok(Box::new(Hiql { optimizer, ..agent }))
+    }
+
+    fn clone_box(&self) -> Box<dyn AgentConfig> {
+        Box::new(self.clone())
+    }
+}
+
+/// A HIQL (or HGCBC) agent.
+pub struct Hiql {
+    config: HiqlConfig,
+    /// `None` for HGCBC without a representation, where nothing reads it.
+    value: Option<GoalValue>,
+    low_actor: GaussianPolicy,
+    high_actor: GaussianPolicy,
+    optimizer: Adam,
+}
+
+/// What the high policy is trained to output for reaching `targets` from `obs`.
+fn subgoal_targets(value: Option<&GoalValue>, obs: &Tensor, targets: &Tensor) -> Result<Tensor, AgentError> {
+    match value {
+        Some(v) if v.goal_rep_dim().is_some() => Ok(v.goal_rep_detached(obs, targets)?),
+        _ => Ok((targets - obs)?),
+    }
+}
+
+/// `mean V(to, g) - mean V(from, g)` outside the graph, or zeros without a value.
+fn advantage(value: Option<&GoalValue>, from: &Tensor, to: &Tensor, goals: &Tensor) -> Result<Tensor, AgentError> {
+    match value {
+        Some(v) => Ok((v.mean_value_detached(to, goals)? - v.mean_value_detached(from, goals)?)?),
+        None => Ok(Tensor::zeros(from.dim(0)?, candle_core::DType::F32, from.device())?),
+    }
+}
+
+impl Hiql {
+    fn trained_groups(&self) -> Vec<(String, Var)> {
+        let mut groups = self.value.as_ref().map(|v| v.params("value")).unwrap_or_default();
+        groups.extend(self.low_actor.params("low_actor"));
+        groups.extend(self.high_actor.params("high_actor"));
+        groups
+    }
+
+    fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
+        let n = batch.size;
+        let obs = rows_tensor(&batch.observations, n)?;
+        let next_obs = rows_tensor(&batch.next_observations, n)?;
+        let low_goals = rows_tensor(&batch.low_actor_goals, n)?;
+        let high_goals = rows_tensor(&batch.high_actor_goals, n)?;
+        let high_targets = rows_tensor(&batch.high_actor_targets, n)?;
+        let value = self.value.as_ref();
+        let mut metrics = Metrics::new();
+        let mut total: Option<Tensor> = None;
+
+        if let Some(v) = value {
+            let value_goals = rows_tensor(&batch.value_goals, n)?;
+            let rewards = waymark_agents::nn::tensor(batch.rewards.clone(), n)?;
+            let masks = waymark_agents::nn::tensor(batch.masks.clone(), n)?;
+            let ivl = IvlBatch { observations: &obs, next_observations: &next_obs, goals: &value_goals, rewards: &rewards, masks: &masks };
+            let loss = ivl_value_loss(v, &ivl, self.config.sampler.discount, self.config.expectile)?;
+            metrics.push(("value/loss".into(), scalar_mean(&loss.loss)?));
+            metrics.push(("value/mean".into(), loss.value_mean));
+            metrics.push(("value/advantage".into(), loss.advantage_mean));
+            total = Some(loss.loss);
+        }
+
+        // Low policy: toward s_{t+k}, weighted by the one-step advantage for that subgoal.
+        let low_adv = advantage(value, &obs, &next_obs, &low_goals)?;
+        let low_input = Tensor::cat(&[&obs, &self.low_goal_input(&obs, &low_goals)?], 1)?;
+        let actions = rows_tensor(&batch.actions, n)?;
+        let (low_loss, low_w) = awr_loss(&self.low_actor.log_prob(&low_input, &actions)?, &low_adv, self.config.low_temperature)?;
+
+        // High policy: the subgoal k steps ahead, weighted by how much nearer it is to g.
+        let high_adv = advantage(value, &obs, &high_targets, &high_goals)?;
+        let high_input = Tensor::cat(&[&obs, &high_goals], 1)?;
+        let target = subgoal_targets(value, &obs, &high_targets)?;
+        let (high_loss, high_w) = awr_loss(&self.high_actor.log_prob(&high_input, &target)?, &high_adv, self.config.high_temperature)?;
+
+        metrics.extend([
+            ("low_actor/loss".into(), scalar_mean(&low_loss)?),
+            ("low_actor/advantage".into(), scalar_mean(&low_adv)?),
+            ("low_actor/awr_weight".into(), scalar_mean(&low_w)?),
+            ("low_actor/std".into(), self.low_actor.mean_std()?),
+            ("high_actor/loss".into(), scalar_mean(&high_loss)?),
+            ("high_actor/advantage".into(), scalar_mean(&high_adv)?),
+            ("high_actor/awr_weight".into(), scalar_mean(&high_w)?),
+            ("high_actor/std".into(), self.high_actor.mean_std()?),
+        ]);
+        let actors = (low_loss + high_loss)?;
+        let total = match total {
+            Some(value_loss) => (value_loss + actors)?,
+            None => actors,
+        };
+        Ok((total, metrics))
+    }
+
+    /// The low policy's goal input for subgoal states: `phi(s, subgoal)` or the raw state.
+    fn low_goal_input(&self, obs: &Tensor, subgoals: &Tensor) -> Result<Tensor, AgentError> {
+        match &self.value {
+            Some(v) => Ok(v.goal_rep_detached(obs, subgoals)?),
+            None => Ok(subgoals.clone()),
+        }
+    }
+
+    /// The high policy's output at `temperature`, unclipped: a representation (not yet
+    /// renormalised) or a state offset.
+    fn propose(&self, obs: &Tensor, goals: &Tensor, temperature: f64, rng: &mut WaymarkRng) -> Result<Tensor, AgentError> {
+        let rows = obs.dim(0)?;
+        let z = self.high_actor.sample(&Tensor::cat(&[obs, goals], 1)?, temperature, rng)?;
+        rows_tensor(&z.concat(), rows)
+    }
+}
+
+impl Agent for Hiql {
+    fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
+        let (loss, mut metrics) = self.loss(batch)?;
+        let grads = loss.backward()?;
+        if let Some(v) = &self.value {
+            // The HIQL repository averages the target toward the pre-update parameters.
+            v.update_targets(self.config.target_update_rate)?;
+        }
+        let norms = self.optimizer.step(&grads)?;
+        metrics.extend(norms.into_iter().map(|(group, norm)| (format!("{group}/grad_norm"), norm)));
+        Ok(metrics)
+    }
+
+    fn validate(&self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
+        Ok(self.loss(batch)?.1)
+    }
+
+    fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        let obs = rows_tensor(observations, rows)?;
+        let goals = rows_tensor(goals, rows)?;
+        let z = self.propose(&obs, &goals, temperature, rng)?;
+        let goal_input = match self.value.as_ref().and_then(GoalValue::goal_rep_dim) {
+            Some(_) => length_normalize(&z)?,
+            None => self.low_goal_input(&obs, &(&obs + &z)?)?,
+        };
+        Ok(self.low_actor.act(&Tensor::cat(&[&obs, &goal_input], 1)?, temperature, rng)?)
+    }
+
+    fn value(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<f32>>, AgentError> {
+        let Some(v) = &self.value else { return Ok(None) };
+        let values = v.mean_value_detached(&rows_tensor(observations, rows)?, &rows_tensor(goals, rows)?)?;
+        Ok(Some(values.to_vec1::<f32>()?))
+    }
+
+    fn subgoals(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<Vec<f32>>>, AgentError> {
+        if self.value.as_ref().and_then(GoalValue::goal_rep_dim).is_some() {
+            return Ok(None);
+        }
+        let obs = rows_tensor(observations, rows)?;
+        let z = self.propose(&obs, &rows_tensor(goals, rows)?, 0.0, &mut rng_from_seed(0))?;
+        Ok(Some((&obs + &z)?.to_vec2::<f32>()?))
+    }
+
+    fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
+        let mut tensors = group_tensors(&self.trained_groups());
+        if let Some(v) = &self.value {
+            tensors.extend(group_tensors(&v.target_params("value_target")));
+        }
+        tensors.extend(self.optimizer.state()?);
+        Ok(tensors)
+    }
+
+    fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
+        load_groups(&self.trained_groups(), tensors)?;
+        if let Some(v) = &self.value {
+            load_groups(&v.target_params("value_target"), tensors)?;
+        }
+        Ok(self.optimizer.load_state(tensors)?)
+    }
+}

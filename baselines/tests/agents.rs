@@ -1,0 +1,159 @@
+//! Every registered baseline, through the plugin interface: it builds from its name, trains on
+//! a toy dataset with its losses falling, reports finite metrics, and a rebuilt agent with the
+//! saved state acts identically.
+
+use std::collections::HashMap;
+
+use candle_core::Tensor;
+use waymark_agents::agent::{config_from_json, default_config, named_configs};
+use waymark_agents::{AgentContext, GoalBatch, GoalSampler};
+use waymark_baselines as _;
+use waymark_datasets::dataset::ends_from_lengths;
+use waymark_datasets::{Dataset, DatasetParts, Matrix};
+use waymark_envs::rng::rng_from_seed;
+
+const BASELINES: [&str; 6] = ["gcbc", "gciql", "gcivl", "hgcbc", "hiql", "hiql-norep"];
+
+/// Three trajectories on a circle whose action is a smooth function of the state.
+fn circle_data() -> Dataset {
+    let lengths = [60, 80, 50];
+    let rows: usize = lengths.iter().sum();
+    let obs = (0..rows).flat_map(|i| [(0.1 * i as f32).sin(), (0.1 * i as f32).cos()]).collect();
+    let actions = (0..rows).map(|i| 0.8 * (0.2 * i as f32).sin()).collect();
+    let parts = DatasetParts {
+        observations: Matrix::new(rows, 2, obs).unwrap(),
+        actions: Matrix::new(rows, 1, actions).unwrap(),
+        trajectory_end: ends_from_lengths(&lengths),
+        ..DatasetParts::default()
+    };
+    Dataset::new(parts, None).unwrap()
+}
+
+/// The agent `name` with small networks and a fast learning rate.
+fn small_config(name: &str) -> Box<dyn waymark_agents::AgentConfig> {
+    let mut json = serde_json::to_value(default_config(name).unwrap()).unwrap();
+    shrink(&mut json);
+    config_from_json(json).unwrap()
+}
+
+/// Every `hidden` list becomes [32, 32] and every learning rate 3e-3.
+fn shrink(value: &mut serde_json::Value) {
+    if let Some(map) = value.as_object_mut() {
+        for (key, v) in map.iter_mut() {
+            if key.ends_with("hidden") {
+                *v = serde_json::json!([32, 32]);
+            } else if key == "lr" {
+                *v = serde_json::json!(3e-3);
+            } else {
+                shrink(v);
+            }
+        }
+    }
+}
+
+#[test]
+fn every_baseline_is_registered_under_its_name() {
+    let names: Vec<&str> = named_configs().iter().map(|c| c.name).collect();
+    for name in BASELINES {
+        assert!(names.contains(&name), "{name} not in {names:?}");
+        let config = default_config(name).unwrap();
+        assert_eq!(config.name(), name);
+        // The run file's JSON rebuilds the same config.
+        let json = serde_json::to_value(&config).unwrap();
+        assert_eq!(config_from_json(json.clone()).unwrap().name(), name);
+        let mut bad = json;
+        bad["not_a_field"] = serde_json::json!(1);
+        let err = config_from_json(bad).unwrap_err().to_string();
+        assert!(err.contains("not_a_field"), "{name}: {err}");
+    }
+    let err = default_config("hiqx").unwrap_err().to_string();
+    assert!(err.contains("hiql") && err.contains("gcbc"), "{err}");
+}
+
+#[test]
+fn every_baseline_trains_and_its_state_round_trips() {
+    let data = circle_data();
+    let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0 };
+    for name in BASELINES {
+        let config = small_config(name);
+        let mut agent = config.build(&ctx).unwrap();
+        let sampler = GoalSampler::new(&data, config.sampler()).unwrap();
+        let mut rng = rng_from_seed(1);
+        let mut batch = GoalBatch::default();
+        sampler.sample(128, &mut rng, &mut batch);
+        let first: HashMap<String, f64> = agent.validate(&batch).unwrap().into_iter().collect();
+        for _ in 0..150 {
+            sampler.sample(128, &mut rng, &mut batch);
+            let metrics = agent.update(&batch).unwrap();
+            assert!(metrics.iter().all(|(_, v)| v.is_finite()), "{name}: {metrics:?}");
+        }
+        sampler.sample(128, &mut rng_from_seed(1), &mut batch);
+        let last: HashMap<String, f64> = agent.validate(&batch).unwrap().into_iter().collect();
+        // Each network's loss falls on the same validation batch (the DDPG+BC actor loss is
+        // normalised by |Q| and need not fall; its fixed-std log-likelihood, at most -0.92 here,
+        // must rise).
+        for (key, before) in &first {
+            let after = last[key];
+            match key.as_str() {
+                "value/loss" | "critic/loss" => assert!(after < 0.7 * before, "{name} {key}: {before} -> {after}"),
+                "actor/loss" | "low_actor/loss" | "high_actor/loss" if name != "gciql" => {
+                    assert!(after < before - 0.2, "{name} {key}: {before} -> {after}")
+                }
+                "actor/log_prob" => assert!(after > before + 0.02, "{name} {key}: {before} -> {after}"),
+                _ => {}
+            }
+        }
+        let state: HashMap<String, Tensor> = agent.state().unwrap().into_iter().collect();
+        let mut other = config.build(&AgentContext { seed: 99, ..ctx.clone() }).unwrap();
+        other.load_state(&state).unwrap();
+        let (obs, goals) = (&batch.observations[..8], &batch.actor_goals[..8]);
+        let a = agent.act(obs, goals, 4, 0.0, &mut rng).unwrap();
+        assert_eq!(a, other.act(obs, goals, 4, 0.0, &mut rng).unwrap(), "{name}");
+        assert!(a.iter().all(|row| row.len() == 1 && row[0].abs() <= 1.0), "{name}: {a:?}");
+        assert_eq!(agent.value(obs, goals, 4).unwrap(), other.value(obs, goals, 4).unwrap(), "{name}");
+        // A truncated state is an error naming the missing tensor, not a panic.
+        let mut partial = state.clone();
+        let removed = partial.keys().next().unwrap().clone();
+        partial.remove(&removed);
+        let err = other.load_state(&partial).unwrap_err().to_string();
+        assert!(err.contains(&removed), "{name}: {err}");
+    }
+}
+
+#[test]
+fn hiql_subgoals_are_states_without_the_representation_only() {
+    let data = circle_data();
+    let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0 };
+    let mut batch = GoalBatch::default();
+    let config = small_config("hiql-norep");
+    GoalSampler::new(&data, config.sampler()).unwrap().sample(4, &mut rng_from_seed(0), &mut batch);
+    let (obs, goals) = (&batch.observations, &batch.actor_goals);
+    let subgoals = config.build(&ctx).unwrap().subgoals(obs, goals, 4).unwrap().unwrap();
+    assert_eq!(subgoals.len(), 4);
+    // Untrained, the high policy's offsets start near 0 (mean head init 0.01): subgoal ~ state.
+    for (s, row) in subgoals.iter().zip(obs.chunks(2)) {
+        assert!((s[0] - row[0]).abs() < 0.1 && (s[1] - row[1]).abs() < 0.1, "{s:?} vs {row:?}");
+    }
+    assert!(small_config("hiql").build(&ctx).unwrap().subgoals(obs, goals, 4).unwrap().is_none());
+    assert!(small_config("hgcbc").build(&ctx).unwrap().value(obs, goals, 4).unwrap().is_none());
+}
+
+#[test]
+fn maze_settings_name_real_fields_and_reach_the_config() {
+    use waymark_agents::preset::{apply_maze_settings, MAZE_SETTINGS};
+    let table: toml::Table = toml::from_str(MAZE_SETTINGS).unwrap();
+    for (maze, agents) in &table {
+        for agent in agents.as_table().unwrap().keys() {
+            let (_, applied) = apply_maze_settings(default_config(agent).unwrap(), maze).unwrap_or_else(|e| panic!("{maze}.{agent}: {e}"));
+            assert!(applied);
+        }
+    }
+    let (hiql, _) = apply_maze_settings(default_config("hiql").unwrap(), "extreme").unwrap();
+    let json = serde_json::to_value(&hiql).unwrap();
+    assert_eq!(json["sampler"]["subgoal_steps"], 100);
+    assert_eq!(json["sampler"]["discount"], 0.995);
+    assert_eq!(json["high_temperature"], 10.0);
+    // Untouched fields keep their defaults; other mazes change nothing.
+    assert_eq!(json["sampler"]["value_p_curgoal"], 0.2);
+    assert!(!apply_maze_settings(default_config("hiql").unwrap(), "medium").unwrap().1);
+}
