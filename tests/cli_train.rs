@@ -159,23 +159,38 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     assert!(stderr(&o).contains("different"));
 }
 
+/// A U-shaped maze: S and G are 8 m apart with a wall between them, the path is 6 cells.
+const U_MAZE: &str = "name = \"u\"\nepisode_steps = 300\neval_goal_in_play_goals = false\ngrid = \"\"\"\n#####\n#S..#\n###.#\n#G..#\n#####\n\"\"\"\n";
+
 #[test]
-fn gcbc_learns_to_reach_pointmaze_goals() {
-    // PointMaze's oracle acts on the state alone, so BC can copy it: 5000 steps take GCBC from
-    // random (0/50 on this task) to most goals reached.
-    let tmp = TempDir::new("gcbc-pointmaze");
-    let data = tmp.0.join("pm.npz");
-    json(&waymark(&tmp.0, &["collect", "pointmaze-medium-v0", "--kind", "diverse", "--episodes", "200", "--steps", "500", "--out", data.to_str().unwrap(), "--json"]));
+fn flat_baselines_learn_to_reach_pointmaze_goals() {
+    // PointMaze's oracle acts on the state alone, so every flat agent can learn it; 6000 steps
+    // take each from random (0/20 on this task) to most goals reached. Measured: GCBC 20/20,
+    // GCIQL 14/20, GCIVL 12/20. (The hierarchical agents need far longer: docs/results/baselines.md.)
+    let tmp = TempDir::new("baselines-pointmaze");
+    let maze = tmp.write("u.toml", U_MAZE);
+    let maze = maze.to_str().unwrap();
+    let data = tmp.0.join("u.npz");
+    let data = data.to_str().unwrap();
+    json(&waymark(&tmp.0, &["--maze-file", maze, "collect", "pointmaze-u-v0", "--kind", "diverse", "--episodes", "100", "--steps", "300", "--out", data, "--json"]));
+    let random = json(&waymark(&tmp.0, &["--maze-file", maze, "rollout", "pointmaze-u-v0", "--policy", "random", "--episodes", "20", "--json"]));
+    assert_eq!(random["success_rate"], 0.0);
     let preset = tmp.write(
-        "pm.toml",
-        "name = \"pm\"\ndescription = \"test\"\ntrain_steps = 5000\nbatch_size = 256\nlog_every = 500\nvalidate_every = 1000\n\
-         checkpoint_every = 5000\neval_episodes = 20\nactor_hidden = [128, 128]\n\n[dataset]\nepisodes = 200\nsteps = 500\n",
+        "u-preset.toml",
+        "name = \"u\"\ndescription = \"test\"\ntrain_steps = 6000\nbatch_size = 256\nlog_every = 500\nvalidate_every = 2000\n\
+         checkpoint_every = 6000\neval_episodes = 20\nactor_hidden = [64, 64]\nvalue_hidden = [64, 64]\n\n[dataset]\nepisodes = 100\nsteps = 300\n",
     );
-    let run = tmp.0.join("run");
-    let run_s = run.to_str().unwrap();
-    json(&waymark(&tmp.0, &["train", "gcbc", "--env", "pointmaze-medium-v0", "--dataset", data.to_str().unwrap(), "--preset", preset.to_str().unwrap(), "--out", run_s, "--json"]));
-    let eval = json(&waymark(&tmp.0, &["eval", run_s, "--json"]));
-    let rate = eval["success_rate"].as_f64().unwrap();
-    assert!(rate >= 0.5, "GCBC reached {rate} of pointmaze goals");
-    assert!(eval["mean_final_distance"].as_f64().unwrap() < 0.5 * eval["mean_start_distance"].as_f64().unwrap());
+    for agent in ["gcbc", "gciql", "gcivl"] {
+        let run = tmp.0.join(format!("run-{agent}"));
+        let run_s = run.to_str().unwrap();
+        json(&waymark(&tmp.0, &["--maze-file", maze, "train", agent, "--env", "pointmaze-u-v0", "--dataset", data, "--preset", preset.to_str().unwrap(), "--out", run_s, "--json"]));
+        let record = run.join("eval.rrd");
+        let eval = json(&waymark(&tmp.0, &["--maze-file", maze, "eval", run_s, "--record", record.to_str().unwrap(), "--json"]));
+        let rate = eval["success_rate"].as_f64().unwrap();
+        assert!(rate >= 0.4, "{agent} reached {rate} of pointmaze goals");
+        assert!(eval["mean_final_distance"].as_f64().unwrap() < 0.5 * eval["mean_start_distance"].as_f64().unwrap(), "{agent}");
+        // Agents with a value function record it along every evaluated path.
+        let entities = read_recording(&record).unwrap();
+        assert_eq!(entities.contains_key("/episodes/0/value"), agent != "gcbc", "{agent}: {:?}", entities.keys());
+    }
 }

@@ -143,6 +143,13 @@ pub fn concat_rows(a: &[f32], b: &[f32], rows: usize) -> Result<Tensor, AgentErr
     Ok(crate::nn::tensor(out, (rows, da + db))?)
 }
 
+/// One gradient step: backpropagates `loss`, applies `optimizer`, and returns each parameter
+/// group's gradient norm as `{group}/grad_norm`.
+pub fn gradient_step(optimizer: &mut crate::nn::Adam, loss: &Tensor) -> Result<Metrics, AgentError> {
+    let norms = optimizer.step(&loss.backward()?)?;
+    Ok(norms.into_iter().map(|(group, norm)| (format!("{group}/grad_norm"), norm)).collect())
+}
+
 /// A row-major batch field as a `(rows, len / rows)` tensor.
 pub fn rows_tensor(values: &[f32], rows: usize) -> Result<Tensor, AgentError> {
     if rows == 0 || !values.len().is_multiple_of(rows) {

@@ -7,7 +7,7 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{concat_rows, group_tensors, load_groups, NamedConfig};
+use waymark_agents::agent::{concat_rows, gradient_step, group_tensors, load_groups, NamedConfig};
 use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig};
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
 use waymark_envs::rng::{rng_from_seed, WaymarkRng};
@@ -93,10 +93,9 @@ impl Gcbc {
 impl Agent for Gcbc {
     fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
         let loss = self.loss(batch)?;
-        let grads = loss.backward()?;
-        let norms = self.optimizer.step(&grads)?;
-        let mut metrics = vec![("actor/loss".to_string(), loss.to_scalar::<f32>()? as f64), ("actor/std".to_string(), self.actor.mean_std()?)];
-        metrics.extend(norms.into_iter().map(|(group, norm)| (format!("{group}/grad_norm"), norm)));
+        let mut metrics = vec![("actor/loss".to_string(), loss.to_scalar::<f32>()? as f64)];
+        metrics.extend(gradient_step(&mut self.optimizer, &loss)?);
+        metrics.push(("actor/std".to_string(), self.actor.mean_std()?));
         Ok(metrics)
     }
 

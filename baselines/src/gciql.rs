@@ -10,7 +10,7 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{group_tensors, load_groups, rows_tensor, scalar_mean, NamedConfig};
+use waymark_agents::agent::{gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, NamedConfig};
 use waymark_agents::nn::goal_value::{mean_of, min_of};
 use waymark_agents::nn::losses::{ddpg_bc_loss, expectile_loss};
 use waymark_agents::nn::{Activation, Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, Mlp, MlpSpec, ValueEnsemble};
@@ -183,11 +183,9 @@ impl Gciql {
 impl Agent for Gciql {
     fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
         let (loss, mut metrics) = self.loss(batch)?;
-        let grads = loss.backward()?;
-        let norms = self.optimizer.step(&grads)?;
+        metrics.extend(gradient_step(&mut self.optimizer, &loss)?);
         // OGBench averages the target critics toward the updated parameters.
         self.critic.update_targets(self.config.target_update_rate)?;
-        metrics.extend(norms.into_iter().map(|(group, norm)| (format!("{group}/grad_norm"), norm)));
         Ok(metrics)
     }
 
@@ -220,5 +218,29 @@ impl Agent for Gciql {
         load_groups(&self.critic.target_params("critic_target"), tensors)?;
         load_groups(&self.actor.params("actor"), tensors)?;
         Ok(self.optimizer.load_state(tensors)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use waymark_agents::nn::tensor;
+
+    #[test]
+    fn value_and_critic_losses_match_hand_computed_values() {
+        // V = (-2, -3), min target Q = (-1, -5): diffs +1 (weight 0.9) and -2 (weight 0.1).
+        let v = tensor(vec![-2.0, -3.0], 2).unwrap();
+        let q = tensor(vec![-1.0, -5.0], 2).unwrap();
+        let value = gciql_value_loss(&v, &q, 0.9).unwrap().to_scalar::<f32>().unwrap() as f64;
+        assert!((value - (0.9 * 1.0 + 0.1 * 4.0) / 2.0).abs() < 1e-6, "{value}");
+        // Targets r + 0.99 * mask * V(s'): row 0 -1 + 0.99 * -4 = -4.96; row 1 at its goal: 0.
+        let rewards = tensor(vec![-1.0, 0.0], 2).unwrap();
+        let masks = tensor(vec![1.0, 0.0], 2).unwrap();
+        let next_v = tensor(vec![-4.0, -7.0], 2).unwrap();
+        let q1 = tensor(vec![-5.0, 0.5], 2).unwrap();
+        let q2 = tensor(vec![-4.0, -1.0], 2).unwrap();
+        let critic = gciql_critic_loss(&[q1, q2], &rewards, &masks, &next_v, 0.99).unwrap().to_scalar::<f32>().unwrap() as f64;
+        let expected = (0.04f64.powi(2) + 0.25) / 2.0 + (0.96f64.powi(2) + 1.0) / 2.0;
+        assert!((critic - expected).abs() < 1e-5, "{critic} vs {expected}");
     }
 }

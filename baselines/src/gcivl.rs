@@ -12,7 +12,7 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{concat_rows, group_tensors, load_groups, rows_tensor, scalar_mean, NamedConfig};
+use waymark_agents::agent::{concat_rows, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, NamedConfig};
 use waymark_agents::nn::goal_value::{ivl_value_loss, IvlBatch};
 use waymark_agents::nn::losses::awr_loss;
 use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalValue, GoalValueConfig};
@@ -137,11 +137,9 @@ impl Gcivl {
 impl Agent for Gcivl {
     fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
         let (loss, mut metrics) = self.loss(batch)?;
-        let grads = loss.backward()?;
         // The HIQL repository averages the target toward the pre-update parameters.
         self.value.update_targets(self.config.target_update_rate)?;
-        let norms = self.optimizer.step(&grads)?;
-        metrics.extend(norms.into_iter().map(|(group, norm)| (format!("{group}/grad_norm"), norm)));
+        metrics.extend(gradient_step(&mut self.optimizer, &loss)?);
         Ok(metrics)
     }
 

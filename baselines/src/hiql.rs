@@ -20,7 +20,7 @@ use std::collections::HashMap;
 
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{group_tensors, load_groups, rows_tensor, scalar_mean, NamedConfig};
+use waymark_agents::agent::{gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, NamedConfig};
 use waymark_agents::nn::goal_value::{ivl_value_loss, length_normalize, IvlBatch};
 use waymark_agents::nn::losses::awr_loss;
 use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalRepConfig, GoalValue, GoalValueConfig};
@@ -259,13 +259,11 @@ impl Hiql {
 impl Agent for Hiql {
     fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
         let (loss, mut metrics) = self.loss(batch)?;
-        let grads = loss.backward()?;
         if let Some(v) = &self.value {
             // The HIQL repository averages the target toward the pre-update parameters.
             v.update_targets(self.config.target_update_rate)?;
         }
-        let norms = self.optimizer.step(&grads)?;
-        metrics.extend(norms.into_iter().map(|(group, norm)| (format!("{group}/grad_norm"), norm)));
+        metrics.extend(gradient_step(&mut self.optimizer, &loss)?);
         Ok(metrics)
     }
 

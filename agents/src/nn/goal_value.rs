@@ -224,19 +224,33 @@ pub struct IvlLoss {
     pub advantage_mean: f64,
 }
 
-/// HIQL's action-free IQL value loss (reference §2.3): with target values,
-/// `q = r + gamma * mask * min_i V_targ_i(s', g)`, `adv = q - mean_i V_targ_i(s, g)`,
-/// `q_i = r + gamma * mask * V_targ_i(s', g)`, loss `sum_i expectile(adv, q_i - V_i(s, g))`.
+/// HIQL's action-free IQL value loss (reference §2.3) for `value` on `batch`: see
+/// [`ivl_loss_from_values`].
 pub fn ivl_value_loss(value: &GoalValue, batch: &IvlBatch, discount: f64, expectile: f64) -> Result<IvlLoss, NnError> {
     let next = value.target_values(batch.next_observations, batch.goals)?;
     let current_target = value.target_values(batch.observations, batch.goals)?;
-    let bootstrap = (batch.masks * discount)?;
-    let q = (batch.rewards + (&bootstrap * min_of(&next)?)?)?;
-    let adv = (&q - mean_of(&current_target)?)?;
     let online = value.values(batch.observations, batch.goals)?;
+    ivl_loss_from_values(&online, &current_target, &next, batch.rewards, batch.masks, discount, expectile)
+}
+
+/// The IVL loss from the members' values: with target values,
+/// `q = r + gamma * mask * min_i V_targ_i(s', g)`, `adv = q - mean_i V_targ_i(s, g)`,
+/// `q_i = r + gamma * mask * V_targ_i(s', g)`, loss `sum_i expectile(adv, q_i - V_i(s, g))`.
+pub fn ivl_loss_from_values(
+    online: &[Tensor],
+    target: &[Tensor],
+    target_next: &[Tensor],
+    rewards: &Tensor,
+    masks: &Tensor,
+    discount: f64,
+    expectile: f64,
+) -> Result<IvlLoss, NnError> {
+    let bootstrap = (masks * discount)?;
+    let q = (rewards + (&bootstrap * min_of(target_next)?)?)?;
+    let adv = (&q - mean_of(target)?)?;
     let mut loss: Option<Tensor> = None;
-    for (v, next_v) in online.iter().zip(&next) {
-        let q_i = (batch.rewards + (&bootstrap * next_v)?)?;
+    for (v, next_v) in online.iter().zip(target_next) {
+        let q_i = (rewards + (&bootstrap * next_v)?)?;
         let term = expectile_loss(&adv, &(q_i - v)?, expectile)?;
         loss = Some(match loss {
             Some(l) => (l + term)?,
@@ -244,7 +258,7 @@ pub fn ivl_value_loss(value: &GoalValue, batch: &IvlBatch, discount: f64, expect
         });
     }
     let loss = loss.ok_or_else(|| NnError::Shape("a value ensemble needs at least one member".into()))?;
-    let value_mean = mean_of(&online)?.detach().mean_all()?.to_scalar::<f32>()? as f64;
+    let value_mean = mean_of(online)?.detach().mean_all()?.to_scalar::<f32>()? as f64;
     let advantage_mean = adv.mean_all()?.to_scalar::<f32>()? as f64;
     Ok(IvlLoss { loss, value_mean, advantage_mean })
 }
