@@ -14,6 +14,7 @@ use std::collections::HashMap;
 use candle_core::Tensor;
 use waymark_envs::rng::WaymarkRng;
 
+use crate::nn::goal_value::IvlBatch;
 use crate::nn::NnError;
 use crate::preset::Preset;
 use crate::sampler::{GoalBatch, GoalSamplerConfig};
@@ -148,6 +149,62 @@ pub fn concat_rows(a: &[f32], b: &[f32], rows: usize) -> Result<Tensor, AgentErr
 pub fn gradient_step(optimizer: &mut crate::nn::Adam, loss: &Tensor) -> Result<Metrics, AgentError> {
     let norms = optimizer.step(&loss.backward()?)?;
     Ok(norms.into_iter().map(|(group, norm)| (format!("{group}/grad_norm"), norm)).collect())
+}
+
+/// A [`GoalBatch`] as tensors: `(batch, dim)` rows, `(batch)` rewards and masks.
+pub struct BatchTensors {
+    pub observations: Tensor,
+    pub next_observations: Tensor,
+    pub actions: Tensor,
+    pub value_goals: Tensor,
+    pub actor_goals: Tensor,
+    pub rewards: Tensor,
+    pub masks: Tensor,
+    /// The subgoal fields, when the sampler drew them (`subgoal_steps`).
+    pub hierarchy: Option<HierarchyTensors>,
+}
+
+/// HIQL's fields of a batch: `s_{t+k}`, the high-level goal and the subgoal target.
+pub struct HierarchyTensors {
+    pub low_actor_goals: Tensor,
+    pub high_actor_goals: Tensor,
+    pub high_actor_targets: Tensor,
+}
+
+impl BatchTensors {
+    pub fn new(batch: &GoalBatch) -> Result<BatchTensors, AgentError> {
+        let n = batch.size;
+        let hierarchy = if batch.low_actor_goals.is_empty() {
+            None
+        } else {
+            Some(HierarchyTensors {
+                low_actor_goals: rows_tensor(&batch.low_actor_goals, n)?,
+                high_actor_goals: rows_tensor(&batch.high_actor_goals, n)?,
+                high_actor_targets: rows_tensor(&batch.high_actor_targets, n)?,
+            })
+        };
+        Ok(BatchTensors {
+            observations: rows_tensor(&batch.observations, n)?,
+            next_observations: rows_tensor(&batch.next_observations, n)?,
+            actions: rows_tensor(&batch.actions, n)?,
+            value_goals: rows_tensor(&batch.value_goals, n)?,
+            actor_goals: rows_tensor(&batch.actor_goals, n)?,
+            rewards: crate::nn::tensor(batch.rewards.clone(), n)?,
+            masks: crate::nn::tensor(batch.masks.clone(), n)?,
+            hierarchy,
+        })
+    }
+
+    /// The value-goal transition the IVL loss reads.
+    pub fn ivl(&self) -> IvlBatch<'_> {
+        IvlBatch {
+            observations: &self.observations,
+            next_observations: &self.next_observations,
+            goals: &self.value_goals,
+            rewards: &self.rewards,
+            masks: &self.masks,
+        }
+    }
 }
 
 /// A row-major batch field as a `(rows, len / rows)` tensor.

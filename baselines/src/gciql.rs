@@ -10,7 +10,7 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, NamedConfig};
+use waymark_agents::agent::{gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, BatchTensors, NamedConfig};
 use waymark_agents::nn::goal_value::{mean_of, min_of};
 use waymark_agents::nn::losses::{ddpg_bc_loss, expectile_loss};
 use waymark_agents::nn::{Activation, Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, Mlp, MlpSpec, ValueEnsemble};
@@ -140,31 +140,25 @@ pub fn gciql_critic_loss(q: &[Tensor], rewards: &Tensor, masks: &Tensor, next_v:
 
 impl Gciql {
     fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
-        let n = batch.size;
-        let obs = rows_tensor(&batch.observations, n)?;
-        let next_obs = rows_tensor(&batch.next_observations, n)?;
-        let value_goals = rows_tensor(&batch.value_goals, n)?;
-        let actor_goals = rows_tensor(&batch.actor_goals, n)?;
-        let actions = rows_tensor(&batch.actions, n)?;
-        let rewards = waymark_agents::nn::tensor(batch.rewards.clone(), n)?;
-        let masks = waymark_agents::nn::tensor(batch.masks.clone(), n)?;
+        let t = BatchTensors::new(batch)?;
+        let BatchTensors { observations: obs, next_observations: next_obs, value_goals, actor_goals, actions, rewards, masks, .. } = &t;
 
         let state_goal = Tensor::cat(&[&obs, &value_goals], 1)?;
-        let critic_input = Tensor::cat(&[&state_goal, &actions], 1)?;
+        let critic_input = Tensor::cat(&[&state_goal, actions], 1)?;
         let v = self.value.forward(&state_goal)?.squeeze(1)?;
         let target_q = min_of(&self.critic.target_values(&critic_input)?)?;
         let value_loss = gciql_value_loss(&v, &target_q, self.config.expectile)?;
 
         let next_v = self.value.forward_detached(&Tensor::cat(&[&next_obs, &value_goals], 1)?)?.squeeze(1)?;
         let q = self.critic.values(&critic_input)?;
-        let critic_loss = gciql_critic_loss(&q, &rewards, &masks, &next_v, self.config.sampler.discount)?;
+        let critic_loss = gciql_critic_loss(&q, rewards, masks, &next_v, self.config.sampler.discount)?;
 
         // DDPG+BC: the critic scores the policy's mean action (gradient into the actor only).
         let actor_input = Tensor::cat(&[&obs, &actor_goals], 1)?;
         let mean = self.actor.mean(&actor_input)?;
         let policy_action = mean.clamp(-1f32, 1f32)?;
         let q_pi = min_of(&self.critic.values_frozen(&Tensor::cat(&[&actor_input, &policy_action], 1)?)?)?;
-        let log_prob = self.actor.log_prob_at(&mean, &actions)?;
+        let log_prob = self.actor.log_prob_at(&mean, actions)?;
         let actor_loss = ddpg_bc_loss(&q_pi, &log_prob, self.config.alpha)?;
 
         let metrics = vec![

@@ -12,8 +12,8 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{concat_rows, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, NamedConfig};
-use waymark_agents::nn::goal_value::{ivl_value_loss, IvlBatch};
+use waymark_agents::agent::{concat_rows, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, BatchTensors, NamedConfig};
+use waymark_agents::nn::goal_value::ivl_value_loss;
 use waymark_agents::nn::losses::awr_loss;
 use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalValue, GoalValueConfig};
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
@@ -106,19 +106,12 @@ pub struct Gcivl {
 impl Gcivl {
     /// The total loss and its metrics.
     fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
-        let n = batch.size;
-        let obs = rows_tensor(&batch.observations, n)?;
-        let next_obs = rows_tensor(&batch.next_observations, n)?;
-        let value_goals = rows_tensor(&batch.value_goals, n)?;
-        let actor_goals = rows_tensor(&batch.actor_goals, n)?;
-        let rewards = waymark_agents::nn::tensor(batch.rewards.clone(), n)?;
-        let masks = waymark_agents::nn::tensor(batch.masks.clone(), n)?;
-        let ivl = IvlBatch { observations: &obs, next_observations: &next_obs, goals: &value_goals, rewards: &rewards, masks: &masks };
-        let value = ivl_value_loss(&self.value, &ivl, self.config.sampler.discount, self.config.expectile)?;
+        let t = BatchTensors::new(batch)?;
+        let value = ivl_value_loss(&self.value, &t.ivl(), self.config.sampler.discount, self.config.expectile)?;
 
-        let adv = (self.value.mean_value_detached(&next_obs, &actor_goals)? - self.value.mean_value_detached(&obs, &actor_goals)?)?;
-        let actions = rows_tensor(&batch.actions, n)?;
-        let log_prob = self.actor.log_prob(&concat_rows(&batch.observations, &batch.actor_goals, n)?, &actions)?;
+        let (obs, goals) = (&t.observations, &t.actor_goals);
+        let adv = (self.value.mean_value_detached(&t.next_observations, goals)? - self.value.mean_value_detached(obs, goals)?)?;
+        let log_prob = self.actor.log_prob(&Tensor::cat(&[obs, goals], 1)?, &t.actions)?;
         let (actor_loss, weights) = awr_loss(&log_prob, &adv, self.config.temperature)?;
 
         let metrics = vec![

@@ -20,8 +20,8 @@ use std::collections::HashMap;
 
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, NamedConfig};
-use waymark_agents::nn::goal_value::{ivl_value_loss, length_normalize, IvlBatch};
+use waymark_agents::agent::{gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, BatchTensors, NamedConfig};
+use waymark_agents::nn::goal_value::{ivl_value_loss, length_normalize};
 use waymark_agents::nn::losses::awr_loss;
 use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalRepConfig, GoalValue, GoalValueConfig};
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
@@ -187,22 +187,16 @@ impl Hiql {
     }
 
     fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
-        let n = batch.size;
-        let obs = rows_tensor(&batch.observations, n)?;
-        let next_obs = rows_tensor(&batch.next_observations, n)?;
-        let low_goals = rows_tensor(&batch.low_actor_goals, n)?;
-        let high_goals = rows_tensor(&batch.high_actor_goals, n)?;
-        let high_targets = rows_tensor(&batch.high_actor_targets, n)?;
+        let t = BatchTensors::new(batch)?;
+        let Some(h) = &t.hierarchy else { return Err(AgentError::Invalid("HIQL's batches need subgoals (sampler.subgoal_steps)".into())) };
+        let (obs, next_obs, actions) = (&t.observations, &t.next_observations, &t.actions);
+        let (low_goals, high_goals, high_targets) = (&h.low_actor_goals, &h.high_actor_goals, &h.high_actor_targets);
         let value = self.value.as_ref();
         let mut metrics = Metrics::new();
         let mut total: Option<Tensor> = None;
 
         if let Some(v) = value {
-            let value_goals = rows_tensor(&batch.value_goals, n)?;
-            let rewards = waymark_agents::nn::tensor(batch.rewards.clone(), n)?;
-            let masks = waymark_agents::nn::tensor(batch.masks.clone(), n)?;
-            let ivl = IvlBatch { observations: &obs, next_observations: &next_obs, goals: &value_goals, rewards: &rewards, masks: &masks };
-            let loss = ivl_value_loss(v, &ivl, self.config.sampler.discount, self.config.expectile)?;
+            let loss = ivl_value_loss(v, &t.ivl(), self.config.sampler.discount, self.config.expectile)?;
             metrics.push(("value/loss".into(), scalar_mean(&loss.loss)?));
             metrics.push(("value/mean".into(), loss.value_mean));
             metrics.push(("value/advantage".into(), loss.advantage_mean));
@@ -210,15 +204,14 @@ impl Hiql {
         }
 
         // Low policy: toward s_{t+k}, weighted by the one-step advantage for that subgoal.
-        let low_adv = advantage(value, &obs, &next_obs, &low_goals)?;
-        let low_input = Tensor::cat(&[&obs, &self.low_goal_input(&obs, &low_goals)?], 1)?;
-        let actions = rows_tensor(&batch.actions, n)?;
-        let (low_loss, low_w) = awr_loss(&self.low_actor.log_prob(&low_input, &actions)?, &low_adv, self.config.low_temperature)?;
+        let low_adv = advantage(value, obs, next_obs, low_goals)?;
+        let low_input = Tensor::cat(&[obs, &self.low_goal_input(obs, low_goals)?], 1)?;
+        let (low_loss, low_w) = awr_loss(&self.low_actor.log_prob(&low_input, actions)?, &low_adv, self.config.low_temperature)?;
 
         // High policy: the subgoal k steps ahead, weighted by how much nearer it is to g.
-        let high_adv = advantage(value, &obs, &high_targets, &high_goals)?;
-        let high_input = Tensor::cat(&[&obs, &high_goals], 1)?;
-        let target = subgoal_targets(value, &obs, &high_targets)?;
+        let high_adv = advantage(value, obs, high_targets, high_goals)?;
+        let high_input = Tensor::cat(&[obs, high_goals], 1)?;
+        let target = subgoal_targets(value, obs, high_targets)?;
         let (high_loss, high_w) = awr_loss(&self.high_actor.log_prob(&high_input, &target)?, &high_adv, self.config.high_temperature)?;
 
         metrics.extend([
