@@ -1,6 +1,7 @@
-//! Training budgets as data: `smoke` (seconds, for tests), `quick` (minutes per run on two
-//! cores), `paper` (the reference's 1M steps at batch 1024 with the paper's network sizes),
-//! `demo` (the README demo).
+//! Training budgets as data: `smoke` (seconds, for tests), `quick` (30k steps at the paper's
+//! sizes: minutes for the BC agents on two cores, hours for the value-based ones), `paper`
+//! (the reference's 1M steps at batch 1024 with the paper's network sizes), `demo` (the README
+//! demo).
 //! `waymark presets show NAME` prints one; `--preset FILE.toml` reads a user's.
 
 use serde::{Deserialize, Serialize};
