@@ -63,6 +63,15 @@ fn train_then_eval_with_recordings() {
 }
 
 #[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    // `true` exits without reading, so every write of waymark's hits a closed pipe.
+    let cmd = format!("{} agents hiql | true", env!("CARGO_BIN_EXE_waymark"));
+    let out = Command::new("sh").args(["-c", &cmd]).stderr(Stdio::piped()).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
 fn unknown_agents_presets_and_runs_are_clear_errors() {
     let tmp = TempDir::new("train-errors");
     let err = stderr(&waymark(&tmp.0, &["train", "gcbx", "--env", "antmaze-medium-diverse-v0", "--out", "x"]));
