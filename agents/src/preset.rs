@@ -67,6 +67,18 @@ impl Preset {
         Ok(preset)
     }
 
+    /// Overwrites the hidden widths of an agent's actors and value-type networks (values,
+    /// critics, representations) with the preset's, where the preset names them.
+    pub fn set_sizes<'a>(&self, actors: impl IntoIterator<Item = &'a mut Vec<usize>>, values: impl IntoIterator<Item = &'a mut Vec<usize>>) {
+        for (widths, preset) in [(actors.into_iter().collect::<Vec<_>>(), &self.actor_hidden), (values.into_iter().collect(), &self.value_hidden)] {
+            if let Some(hidden) = preset {
+                for w in widths {
+                    w.clone_from(hidden);
+                }
+            }
+        }
+    }
+
     fn validate(&self) -> Result<(), String> {
         for (name, v) in [("train_steps", self.train_steps), ("log_every", self.log_every), ("validate_every", self.validate_every), ("checkpoint_every", self.checkpoint_every)] {
             if v == 0 {

@@ -54,9 +54,7 @@ impl AgentConfig for GcbcConfig {
     }
 
     fn apply_preset(&mut self, preset: &Preset) {
-        if let Some(hidden) = &preset.actor_hidden {
-            self.actor.hidden = hidden.clone();
-        }
+        preset.set_sizes([&mut self.actor.hidden], []);
     }
 
     fn build(&self, ctx: &AgentContext) -> Result<Box<dyn Agent>, AgentError> {

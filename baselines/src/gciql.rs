@@ -80,13 +80,7 @@ impl AgentConfig for GciqlConfig {
     }
 
     fn apply_preset(&mut self, preset: &Preset) {
-        if let Some(hidden) = &preset.actor_hidden {
-            self.actor.hidden = hidden.clone();
-        }
-        if let Some(hidden) = &preset.value_hidden {
-            self.value_hidden = hidden.clone();
-            self.critic_hidden = hidden.clone();
-        }
+        preset.set_sizes([&mut self.actor.hidden], [&mut self.value_hidden, &mut self.critic_hidden]);
     }
 
     fn build(&self, ctx: &AgentContext) -> Result<Box<dyn Agent>, AgentError> {

@@ -72,12 +72,7 @@ impl AgentConfig for GcivlConfig {
     }
 
     fn apply_preset(&mut self, preset: &Preset) {
-        if let Some(hidden) = &preset.actor_hidden {
-            self.actor.hidden = hidden.clone();
-        }
-        if let Some(hidden) = &preset.value_hidden {
-            self.value.hidden = hidden.clone();
-        }
+        preset.set_sizes([&mut self.actor.hidden], [&mut self.value.hidden]);
     }
 
     fn build(&self, ctx: &AgentContext) -> Result<Box<dyn Agent>, AgentError> {

@@ -121,16 +121,8 @@ impl AgentConfig for HiqlConfig {
     }
 
     fn apply_preset(&mut self, preset: &Preset) {
-        if let Some(hidden) = &preset.actor_hidden {
-            self.low_actor.hidden = hidden.clone();
-            self.high_actor.hidden = hidden.clone();
-        }
-        if let Some(hidden) = &preset.value_hidden {
-            self.value.hidden = hidden.clone();
-            if let Some(rep) = &mut self.value.goal_rep {
-                rep.hidden = hidden.clone();
-            }
-        }
+        let values = std::iter::once(&mut self.value.hidden).chain(self.value.goal_rep.as_mut().map(|rep| &mut rep.hidden));
+        preset.set_sizes([&mut self.low_actor.hidden, &mut self.high_actor.hidden], values);
     }
 
     fn build(&self, ctx: &AgentContext) -> Result<Box<dyn Agent>, AgentError> {

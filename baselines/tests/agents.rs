@@ -157,3 +157,26 @@ fn maze_settings_name_real_fields_and_reach_the_config() {
     assert_eq!(json["sampler"]["value_p_curgoal"], 0.2);
     assert!(!apply_maze_settings(default_config("hiql").unwrap(), "medium").unwrap().1);
 }
+
+#[test]
+fn a_preset_sets_every_network_of_an_agent() {
+    let mut preset = waymark_agents::Preset::load("smoke").unwrap();
+    preset.actor_hidden = Some(vec![16]);
+    preset.value_hidden = Some(vec![24]);
+    for (name, actors, values) in [
+        ("gcbc", &["/actor/hidden"][..], &[][..]),
+        ("gcivl", &["/actor/hidden"], &["/value/hidden"]),
+        ("gciql", &["/actor/hidden"], &["/value_hidden", "/critic_hidden"]),
+        ("hiql", &["/low_actor/hidden", "/high_actor/hidden"], &["/value/hidden", "/value/goal_rep/hidden"]),
+    ] {
+        let mut config = default_config(name).unwrap();
+        config.apply_preset(&preset);
+        let json = serde_json::to_value(&config).unwrap();
+        for path in actors {
+            assert_eq!(json.pointer(path).unwrap(), &serde_json::json!([16]), "{name} {path}");
+        }
+        for path in values {
+            assert_eq!(json.pointer(path).unwrap(), &serde_json::json!([24]), "{name} {path}");
+        }
+    }
+}
