@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 use waymark_agents::agent::{gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, BatchTensors, NamedConfig};
-use waymark_agents::nn::goal_value::{mean_of, min_of};
+use waymark_agents::nn::goal_value::{mean_of, min_of, sum_of};
 use waymark_agents::nn::losses::{ddpg_bc_loss, expectile_loss};
 use waymark_agents::nn::{Activation, Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, Mlp, MlpSpec, ValueEnsemble};
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
@@ -121,15 +121,8 @@ pub fn gciql_value_loss(v: &Tensor, target_q: &Tensor, expectile: f64) -> Result
 /// The critic loss: `sum_i mean((Q_i(s, a, g) - (r + gamma * mask * V(s', g)))^2)`.
 pub fn gciql_critic_loss(q: &[Tensor], rewards: &Tensor, masks: &Tensor, next_v: &Tensor, discount: f64) -> Result<Tensor, AgentError> {
     let target = (rewards + ((masks * discount)? * next_v)?)?.detach();
-    let mut loss: Option<Tensor> = None;
-    for q_i in q {
-        let term = (q_i - &target)?.sqr()?.mean_all()?;
-        loss = Some(match loss {
-            Some(l) => (l + term)?,
-            None => term,
-        });
-    }
-    loss.ok_or_else(|| AgentError::Invalid("GCIQL needs at least one critic".into()))
+    let terms = q.iter().map(|q_i| (q_i - &target)?.sqr()?.mean_all()).collect::<Result<Vec<_>, _>>()?;
+    Ok(sum_of(&terms)?)
 }
 
 impl Gciql {

@@ -185,14 +185,19 @@ impl GoalValue {
     }
 }
 
-/// The element-wise mean of same-shaped tensors.
-pub fn mean_of(tensors: &[Tensor]) -> Result<Tensor, NnError> {
-    let Some((first, rest)) = tensors.split_first() else { return Err(NnError::Shape("mean of no tensors".into())) };
+/// The element-wise sum of same-shaped tensors (the members of an ensemble, their losses).
+pub fn sum_of(tensors: &[Tensor]) -> Result<Tensor, NnError> {
+    let Some((first, rest)) = tensors.split_first() else { return Err(NnError::Shape("sum of no tensors".into())) };
     let mut sum = first.clone();
     for t in rest {
         sum = (sum + t)?;
     }
-    Ok((sum / tensors.len() as f64)?)
+    Ok(sum)
+}
+
+/// The element-wise mean of same-shaped tensors.
+pub fn mean_of(tensors: &[Tensor]) -> Result<Tensor, NnError> {
+    Ok((sum_of(tensors)? / tensors.len() as f64)?)
 }
 
 /// The element-wise minimum of same-shaped tensors.
@@ -248,16 +253,12 @@ pub fn ivl_loss_from_values(
     let bootstrap = (masks * discount)?;
     let q = (rewards + (&bootstrap * min_of(target_next)?)?)?;
     let adv = (&q - mean_of(target)?)?;
-    let mut loss: Option<Tensor> = None;
-    for (v, next_v) in online.iter().zip(target_next) {
-        let q_i = (rewards + (&bootstrap * next_v)?)?;
-        let term = expectile_loss(&adv, &(q_i - v)?, expectile)?;
-        loss = Some(match loss {
-            Some(l) => (l + term)?,
-            None => term,
-        });
-    }
-    let loss = loss.ok_or_else(|| NnError::Shape("a value ensemble needs at least one member".into()))?;
+    let terms = online
+        .iter()
+        .zip(target_next)
+        .map(|(v, next_v)| expectile_loss(&adv, &((rewards + (&bootstrap * next_v)?)? - v)?, expectile))
+        .collect::<Result<Vec<_>, NnError>>()?;
+    let loss = sum_of(&terms)?;
     let value_mean = mean_of(online)?.detach().mean_all()?.to_scalar::<f32>()? as f64;
     let advantage_mean = adv.mean_all()?.to_scalar::<f32>()? as f64;
     Ok(IvlLoss { loss, value_mean, advantage_mean })
