@@ -8,7 +8,7 @@
 
 use std::collections::HashMap;
 
-use candle_core::Tensor;
+use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
 use waymark_agents::agent::{gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, BatchTensors, NamedConfig};
 use waymark_agents::nn::goal_value::{mean_of, min_of, sum_of};
@@ -126,6 +126,15 @@ pub fn gciql_critic_loss(q: &[Tensor], rewards: &Tensor, masks: &Tensor, next_v:
 }
 
 impl Gciql {
+    /// Every parameter a checkpoint holds (the optimiser's state aside): networks and targets.
+    fn checkpoint_groups(&self) -> Vec<(String, Var)> {
+        let mut groups = vec![("value".to_string(), self.value.params().clone())];
+        groups.extend(self.critic.params("critic"));
+        groups.extend(self.critic.target_params("critic_target"));
+        groups.extend(self.actor.params("actor"));
+        groups
+    }
+
     fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
         let t = BatchTensors::new(batch)?;
         let BatchTensors { observations: obs, next_observations: next_obs, value_goals, actor_goals, actions, rewards, masks, .. } = &t;
@@ -185,19 +194,13 @@ impl Agent for Gciql {
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
-        let mut tensors = vec![("value".to_string(), self.value.params().as_tensor().clone())];
-        tensors.extend(group_tensors(&self.critic.params("critic")));
-        tensors.extend(group_tensors(&self.critic.target_params("critic_target")));
-        tensors.extend(group_tensors(&self.actor.params("actor")));
+        let mut tensors = group_tensors(&self.checkpoint_groups());
         tensors.extend(self.optimizer.state()?);
         Ok(tensors)
     }
 
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
-        load_groups(&[("value".to_string(), self.value.params().clone())], tensors)?;
-        load_groups(&self.critic.params("critic"), tensors)?;
-        load_groups(&self.critic.target_params("critic_target"), tensors)?;
-        load_groups(&self.actor.params("actor"), tensors)?;
+        load_groups(&self.checkpoint_groups(), tensors)?;
         Ok(self.optimizer.load_state(tensors)?)
     }
 }

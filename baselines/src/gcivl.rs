@@ -10,7 +10,7 @@
 
 use std::collections::HashMap;
 
-use candle_core::Tensor;
+use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
 use waymark_agents::agent::{concat_rows, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, BatchTensors, NamedConfig};
 use waymark_agents::nn::goal_value::ivl_value_loss;
@@ -99,6 +99,14 @@ pub struct Gcivl {
 }
 
 impl Gcivl {
+    /// Every parameter a checkpoint holds (the optimiser's state aside): networks and targets.
+    fn checkpoint_groups(&self) -> Vec<(String, Var)> {
+        let mut groups = self.actor.params("actor");
+        groups.extend(self.value.params("value"));
+        groups.extend(self.value.target_params("value_target"));
+        groups
+    }
+
     /// The total loss and its metrics.
     fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
         let t = BatchTensors::new(batch)?;
@@ -145,17 +153,13 @@ impl Agent for Gcivl {
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
-        let mut tensors = group_tensors(&self.actor.params("actor"));
-        tensors.extend(group_tensors(&self.value.params("value")));
-        tensors.extend(group_tensors(&self.value.target_params("value_target")));
+        let mut tensors = group_tensors(&self.checkpoint_groups());
         tensors.extend(self.optimizer.state()?);
         Ok(tensors)
     }
 
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
-        load_groups(&self.actor.params("actor"), tensors)?;
-        load_groups(&self.value.params("value"), tensors)?;
-        load_groups(&self.value.target_params("value_target"), tensors)?;
+        load_groups(&self.checkpoint_groups(), tensors)?;
         Ok(self.optimizer.load_state(tensors)?)
     }
 }

@@ -178,6 +178,13 @@ impl Hiql {
         groups
     }
 
+    /// Every parameter a checkpoint holds (the optimiser's state aside): networks and targets.
+    fn checkpoint_groups(&self) -> Vec<(String, Var)> {
+        let mut groups = self.trained_groups();
+        groups.extend(self.value.iter().flat_map(|v| v.target_params("value_target")));
+        groups
+    }
+
     fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
         let t = BatchTensors::new(batch)?;
         let Some(h) = &t.hierarchy else { return Err(AgentError::Invalid("HIQL's batches need subgoals (sampler.subgoal_steps)".into())) };
@@ -283,19 +290,13 @@ impl Agent for Hiql {
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
-        let mut tensors = group_tensors(&self.trained_groups());
-        if let Some(v) = &self.value {
-            tensors.extend(group_tensors(&v.target_params("value_target")));
-        }
+        let mut tensors = group_tensors(&self.checkpoint_groups());
         tensors.extend(self.optimizer.state()?);
         Ok(tensors)
     }
 
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
-        load_groups(&self.trained_groups(), tensors)?;
-        if let Some(v) = &self.value {
-            load_groups(&v.target_params("value_target"), tensors)?;
-        }
+        load_groups(&self.checkpoint_groups(), tensors)?;
         Ok(self.optimizer.load_state(tensors)?)
     }
 }
