@@ -313,20 +313,8 @@ impl Recorder {
                 Points3D::new(episode.subgoals.iter().map(|&xy| lifted(xy, WAYPOINT_RADIUS))).columns_of_unit_batches()?,
             )?;
         }
-        if !episode.values.is_empty() {
-            self.stream.send_columns(
-                format!("{root}/value"),
-                [step_column(episode.values.len())],
-                Scalars::new(episode.values.iter().copied()).columns_of_unit_batches()?,
-            )?;
-        }
-        if !episode.torso_z.is_empty() {
-            self.stream.send_columns(
-                format!("{root}/torso_z"),
-                [step_column(episode.torso_z.len())],
-                Scalars::new(episode.torso_z.iter().copied()).columns_of_unit_batches()?,
-            )?;
-        }
+        self.send_step_series(&format!("{root}/value"), &episode.values)?;
+        self.send_step_series(&format!("{root}/torso_z"), &episode.torso_z)?;
         if action_dim > 0 {
             let action = format!("{root}/action");
             self.stream.log_static(
@@ -353,6 +341,14 @@ impl Recorder {
             [episode_time()],
             Scalars::new([episode.steps as f64]).columns_of_unit_batches()?,
         )?;
+        Ok(())
+    }
+
+    /// One scalar per step on the step timeline, in one send; nothing for an empty series.
+    fn send_step_series(&self, entity: &str, values: &[f64]) -> anyhow::Result<()> {
+        if !values.is_empty() {
+            self.stream.send_columns(entity, [step_column(values.len())], Scalars::new(values.iter().copied()).columns_of_unit_batches()?)?;
+        }
         Ok(())
     }
 

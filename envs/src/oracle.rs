@@ -149,8 +149,8 @@ impl GaitParams {
     /// The lower corner of the box [`GaitParams::randomized`] draws from. `kp` and `kd` stay at
     /// their defaults. Measured once (a probe not kept in the repo) on medium with action noise
     /// 0.2, 40 episodes per corner of the box: 14 of the 16 corners reached the goal in 40/40
-    /// episodes and two in 38/40 (425 to 672 steps on average); a wider box (lead 1.7, lift 0.4, amplitude 0.5) had corners that
-    /// reached 0/40. Drawn per episode (`waymark rollout ... --random-gait`), 100/100 episodes
+    /// episodes and two in 38/40 (425 to 672 steps on average); a wider box (lead 1.7, lift 0.4,
+    /// amplitude 0.5) had corners that reached 0/40. Drawn per episode (`waymark rollout ... --random-gait`), 100/100 episodes
     /// reached the goal on medium, ultra and extreme and 99/100 on large
     /// (`docs/results/oracle.md`).
     pub const RANDOM_LOW: GaitParams =
