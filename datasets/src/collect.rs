@@ -21,8 +21,9 @@ use crate::error::DatasetError;
 
 /// Bumped whenever the same settings would collect different data (v2: runs of fewer than ten
 /// episodes get one validation episode of their own instead of a copy of the last one; v3: the ant
-/// gait reads its phase from the legs instead of running a hidden clock).
-pub const COLLECTOR_VERSION: u32 = 3;
+/// gait reads its phase from the legs instead of running a hidden clock; v4: the ant gait holds the
+/// body's heading at 0 instead of letting it drift).
+pub const COLLECTOR_VERSION: u32 = 4;
 
 /// A collected goal lies this far (m, per axis, uniform) from its cell centre (OGBench's
 /// `add_noise_to_goal`); walls start 2 m from the centre, so goals stay inside their cell.

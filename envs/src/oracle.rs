@@ -4,10 +4,10 @@
 //!
 //! The ant controller follows `shared/notes/scripted-ant-gait.md`: a trot pattern sets hip and
 //! ankle targets, a PD loop turns them into torques, and the `omni` steering rule walks straight
-//! at the waypoint in the body frame, without turning.
+//! at the waypoint in the body frame while a turn term holds the heading.
 //!
-//! Two changes from the notes, both so that a learned policy can imitate the oracle (the
-//! datasets exist to be imitated):
+//! Three changes from the notes, all so that a learned policy can imitate the oracle (the
+//! datasets exist to be imitated; measurements in `docs/results/gcbc.md`):
 //! - The notes' gait runs a free clock (the CPG phase), which the observation does not contain.
 //!   Here the phase is read from the legs: the hips' angles and velocities, projected on the trot
 //!   pattern of the current walking direction, give the phase the legs are at, and the targets
@@ -17,8 +17,11 @@
 //!   at the waypoint), which switches diagonals discontinuously; `omni` is a smooth function of
 //!   the bearing. On the same 300 x 1000 medium dataset and budget (GCBC, 10k steps), the
 //!   validation BC loss was 0.005 with `omni` data and 0.458 with `diag` data, and the cloned
-//!   policy walked twice as fast. Together they are also faster: 467 instead of 545 steps to
-//!   the goal on medium (`waymark rollout antmaze-medium-v0 --episodes 100`, noise 0.2).
+//!   policy walked twice as fast.
+//! - `omni` alone lets the body's yaw drift (it spans about 2.9 rad within an episode of
+//!   collector-v3 data), so a cloned policy has to rotate every walking direction by the yaw it
+//!   reads from the quaternion. A turn term (`GaitParams::yaw_gain`) holds the heading at 0, so
+//!   the body and world frames stay close. GCBC's cloned ant then ends much nearer the goal.
 
 use std::f64::consts::{FRAC_PI_4, PI, TAU};
 
@@ -137,27 +140,29 @@ pub struct GaitParams {
     pub kp: f64,
     /// PD damping: normalised torque per rad/s of joint velocity.
     pub kd: f64,
+    /// Turn command per rad of body yaw away from 0 (world +x), which holds the body's heading.
+    pub yaw_gain: f64,
 }
 
 impl Default for GaitParams {
     fn default() -> GaitParams {
-        GaitParams { phase_lead: 1.4, hip_amplitude: 0.70, foot_lift: 0.30, stance_ankle: 1.05, kp: 2.0, kd: 0.15 }
+        GaitParams { phase_lead: 1.4, hip_amplitude: 0.70, foot_lift: 0.30, stance_ankle: 1.05, kp: 2.0, kd: 0.15, yaw_gain: 1.0 }
     }
 }
 
 impl GaitParams {
-    /// The lower corner of the box [`GaitParams::randomized`] draws from. `kp` and `kd` stay at
-    /// their defaults. Measured once (a probe not kept in the repo) on medium with action noise
+    /// The lower corner of the box [`GaitParams::randomized`] draws from. `kp`, `kd` and
+    /// `yaw_gain` stay at their defaults. Measured once (a probe not kept in the repo) on medium with action noise
     /// 0.2, 40 episodes per corner of the box: 14 of the 16 corners reached the goal in 40/40
     /// episodes and two in 38/40 (425 to 672 steps on average); a wider box (lead 1.7, lift 0.4,
     /// amplitude 0.5) had corners that reached 0/40. Drawn per episode (`waymark rollout ... --random-gait`), 100/100 episodes
     /// reached the goal on medium, ultra and extreme and 99/100 on large
     /// (`docs/results/oracle.md`).
     pub const RANDOM_LOW: GaitParams =
-        GaitParams { phase_lead: 1.2, hip_amplitude: 0.6, foot_lift: 0.2, stance_ankle: 0.95, kp: 2.0, kd: 0.15 };
+        GaitParams { phase_lead: 1.2, hip_amplitude: 0.6, foot_lift: 0.2, stance_ankle: 0.95, kp: 2.0, kd: 0.15, yaw_gain: 1.0 };
     /// The upper corner of the box [`GaitParams::randomized`] draws from.
     pub const RANDOM_HIGH: GaitParams =
-        GaitParams { phase_lead: 1.5, hip_amplitude: 0.9, foot_lift: 0.35, stance_ankle: 1.15, kp: 2.0, kd: 0.15 };
+        GaitParams { phase_lead: 1.5, hip_amplitude: 0.9, foot_lift: 0.35, stance_ankle: 1.15, kp: 2.0, kd: 0.15, yaw_gain: 1.0 };
 
     /// Per-episode parameters, each field uniform between [`GaitParams::RANDOM_LOW`] and
     /// [`GaitParams::RANDOM_HIGH`], so a dataset is not one fixed stride.
@@ -171,6 +176,7 @@ impl GaitParams {
             stance_ankle: draw(|p| p.stance_ankle),
             kp: draw(|p| p.kp),
             kd: draw(|p| p.kd),
+            yaw_gain: draw(|p| p.yaw_gain),
         }
     }
 }
@@ -197,8 +203,8 @@ const LEG_ACTUATOR: [usize; 4] = [2, 4, 6, 0];
 const OBS_JOINTS: usize = 7;
 const OBS_JOINT_VELS: usize = 15 + 6;
 
-/// The D4RL ant's walking controller: a trot with PD joint targets and `omni` steering. It has no
-/// state: the phase is read from the observed legs (see the module docs).
+/// The D4RL ant's walking controller: a trot with PD joint targets, `omni` steering and a heading
+/// hold. It has no state: the phase is read from the observed legs (see the module docs).
 #[derive(Clone, Debug)]
 pub struct AntGait {
     params: GaitParams,
@@ -212,7 +218,9 @@ impl AntGait {
     /// Normalised torques (actuator order) that walk the ant observed as `obs` towards `target`.
     pub fn act(&self, obs: &[f64], target: [f64; 2]) -> [f64; 8] {
         let p = &self.params;
-        let swing = hip_swing(omni_steering(obs, target));
+        // Every leg's swing gets the same turn term, which yaws the body back to heading 0.
+        let turn = (-p.yaw_gain * body_yaw(obs)).clamp(-1.0, 1.0);
+        let swing = hip_swing(omni_steering(obs, target)).map(|s| s + turn);
         let trot_phase = observed_trot_phase(obs, &swing) + p.phase_lead;
         let mut action = [0.0; 8];
         for leg in 0..4 {
@@ -255,12 +263,16 @@ fn observed_trot_phase(obs: &[f64], swing: &[f64; 4]) -> f64 {
     sin.atan2(cos)
 }
 
-/// The `omni` rule: the unit direction to the target in the body frame (the body never turns).
+/// The `omni` rule: the unit direction to the target in the body frame.
 fn omni_steering(obs: &[f64], target: [f64; 2]) -> [f64; 2] {
-    let [w, x, y, z] = [obs[3], obs[4], obs[5], obs[6]];
-    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
-    let bearing = wrap_angle((target[1] - obs[1]).atan2(target[0] - obs[0]) - yaw);
+    let bearing = wrap_angle((target[1] - obs[1]).atan2(target[0] - obs[0]) - body_yaw(obs));
     [bearing.cos(), bearing.sin()]
+}
+
+/// The torso's yaw (rad) from its quaternion.
+fn body_yaw(obs: &[f64]) -> f64 {
+    let [w, x, y, z] = [obs[3], obs[4], obs[5], obs[6]];
+    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
 }
 
 /// How the oracle turns a waypoint into an action.
@@ -406,8 +418,8 @@ mod tests {
     #[test]
     fn randomized_gaits_stay_in_their_box_and_vary() {
         let (low, high) = (GaitParams::RANDOM_LOW, GaitParams::RANDOM_HIGH);
-        let fields: [fn(&GaitParams) -> f64; 6] =
-            [|p| p.phase_lead, |p| p.hip_amplitude, |p| p.foot_lift, |p| p.stance_ankle, |p| p.kp, |p| p.kd];
+        let fields: [fn(&GaitParams) -> f64; 7] =
+            [|p| p.phase_lead, |p| p.hip_amplitude, |p| p.foot_lift, |p| p.stance_ankle, |p| p.kp, |p| p.kd, |p| p.yaw_gain];
         let mut rng = rng_from_seed(3);
         let draws: Vec<GaitParams> = (0..1000).map(|_| GaitParams::randomized(&mut rng)).collect();
         for field in fields {
