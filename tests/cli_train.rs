@@ -179,9 +179,10 @@ const U_MAZE: &str = "name = \"u\"\nepisode_steps = 300\neval_goal_in_play_goals
 fn flat_baselines_learn_to_reach_pointmaze_goals() {
     // PointMaze's oracle acts on the state alone; 6000 steps take GCBC and GCIQL from random
     // (0/20 on this task) to most goals reached. GCIVL is trained and recorded but its success is
-    // not asserted: it depends on the dataset's seed (12/20 on one collection, 0/20 on the
-    // current one, still 0/20 after 30k steps; docs/results/baselines.md). (The hierarchical
-    // agents need far longer.)
+    // not asserted: on this single start and goal a deterministic policy passes the turn in all
+    // episodes or in none, so its result flips with the data (12/20 on one collection, 0/20 on
+    // the current one, still 0/20 after 30k steps; docs/results/baselines.md). (The
+    // hierarchical agents need far longer.)
     let tmp = TempDir::new("baselines-pointmaze");
     let maze = tmp.write("u.toml", U_MAZE);
     let maze = maze.to_str().unwrap();

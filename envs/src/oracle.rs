@@ -152,12 +152,12 @@ impl Default for GaitParams {
 
 impl GaitParams {
     /// The lower corner of the box [`GaitParams::randomized`] draws from. `kp`, `kd` and
-    /// `yaw_gain` stay at their defaults. Measured once (a probe not kept in the repo) on medium with action noise
-    /// 0.2, 40 episodes per corner of the box: 14 of the 16 corners reached the goal in 40/40
-    /// episodes and two in 38/40 (425 to 672 steps on average); a wider box (lead 1.7, lift 0.4,
-    /// amplitude 0.5) had corners that reached 0/40. Drawn per episode (`waymark rollout ... --random-gait`), 100/100 episodes
-    /// reached the goal on medium, ultra and extreme and 99/100 on large
-    /// (`docs/results/oracle.md`).
+    /// `yaw_gain` stay at their defaults. The box was chosen with the gait before the heading
+    /// hold (a probe not kept in the repo, medium, action noise 0.2, 40 episodes per corner):
+    /// 14 of the 16 corners reached the goal in 40/40 episodes and two in 38/40; a wider box
+    /// (lead 1.7, lift 0.4, amplitude 0.5) had corners that reached 0/40. With the heading hold,
+    /// drawn per episode (`waymark rollout ... --random-gait`), 100, 97, 99 and 99 of 100
+    /// episodes reached the goal on medium, large, ultra and extreme (`docs/results/oracle.md`).
     pub const RANDOM_LOW: GaitParams =
         GaitParams { phase_lead: 1.2, hip_amplitude: 0.6, foot_lift: 0.2, stance_ankle: 0.95, kp: 2.0, kd: 0.15, yaw_gain: 1.0 };
     /// The upper corner of the box [`GaitParams::randomized`] draws from.
@@ -404,7 +404,7 @@ mod tests {
     fn oracle_ant_walks_medium_with_noise() {
         for seed in 0..2 {
             let steps = oracle_episode("medium", Robot::Ant, GaitParams::default(), seed);
-            // 100 measured episodes took 467 steps on average, at most 579.
+            // 100 measured episodes took 518 steps on average, at most 636; 2 of 100 missed the goal.
             assert!(steps.is_some_and(|s| s < 800), "seed {seed}: {steps:?}");
         }
     }
