@@ -9,6 +9,7 @@
 //! - [`goal_value`]: the action-free `V(s, g)` of HIQL and GCIVL, HIQL's goal representation,
 //!   and the IVL value loss,
 //! - [`losses`]: expectile regression and AWR weights,
+//! - [`transformer`]: an encoder-decoder transformer over token sequences (QPHIL's planner),
 //! - [`checkpoint`]: safetensors files written atomically.
 
 pub mod adam;
@@ -19,6 +20,7 @@ pub mod init;
 pub mod kernels;
 pub mod losses;
 pub mod mlp;
+pub mod transformer;
 pub mod value;
 
 pub use adam::{Adam, AdamConfig};
