@@ -40,8 +40,9 @@ use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
 use rerun::{
     ApplicationId, Boxes3D, LineStrips3D, Points3D, RecordingStream, RecordingStreamBuilder, Scalars,
-    SeriesLines, TextDocument, TimeColumn, ViewCoordinates, components::FillMode, datatypes::Rgba32,
+    SeriesLines, TextDocument, TextLog, TimeColumn, ViewCoordinates, components::FillMode, datatypes::Rgba32,
 };
+use waymark_agents::AgentEvent;
 use waymark_datasets::fsutil::temp_path;
 use waymark_envs::maze::{CELL_SIZE, CellIdx, MazeGrid};
 use waymark_envs::{Info, MazeEnv, Robot, Step};
@@ -62,6 +63,23 @@ const WAYPOINT_COLOR: Rgba32 = Rgba32::from_rgb(170, 90, 220);
 /// An agent's own subgoals (HIQL), pink: apart from the goal (gold) and the oracle's waypoints (purple).
 const SUBGOAL_COLOR: Rgba32 = Rgba32::from_rgb(240, 80, 160);
 const TORSO_COLOR: Rgba32 = Rgba32::from_rgb(30, 200, 220);
+const PLAN_COLOR: Rgba32 = Rgba32::from_rgb(250, 120, 20);
+
+/// A distinct colour per landmark: hues spaced by the golden angle.
+fn landmark_color(token: u32) -> Rgba32 {
+    let hue = (f64::from(token) * 137.508).rem_euclid(360.0) / 60.0;
+    let x = 1.0 - (hue.rem_euclid(2.0) - 1.0).abs();
+    let (r, g, b) = match hue as u32 {
+        0 => (1.0, x, 0.0),
+        1 => (x, 1.0, 0.0),
+        2 => (0.0, 1.0, x),
+        3 => (0.0, x, 1.0),
+        4 => (x, 0.0, 1.0),
+        _ => (1.0, 0.0, x),
+    };
+    let c = |v: f64| (60.0 + 180.0 * v) as u8;
+    Rgba32::from_rgb(c(r), c(g), c(b))
+}
 
 /// Floor markers are thin boxes just above z = 0 so they neither hide nor z-fight the paths.
 const FLOOR_MARKER_HALF_HEIGHT: f32 = 0.01;
@@ -95,6 +113,8 @@ pub struct EpisodeTrace {
     /// The agent's value `V(s, g)` at each step, aligned with `actions`; empty for agents
     /// without a value function.
     pub values: Vec<f64>,
+    /// What the agent did along the way (QPHIL's plans and landmarks), for the recording.
+    pub events: Vec<AgentEvent>,
     pub success: bool,
     /// Env steps taken (the episode's length).
     pub steps: usize,
@@ -113,6 +133,7 @@ impl EpisodeTrace {
             actions: Vec::new(),
             waypoints: Vec::new(),
             subgoals: Vec::new(),
+            events: Vec::new(),
             values: Vec::new(),
             success: false,
             steps: 0,
@@ -313,6 +334,7 @@ impl Recorder {
                 Points3D::new(episode.subgoals.iter().map(|&xy| lifted(xy, WAYPOINT_RADIUS))).columns_of_unit_batches()?,
             )?;
         }
+        self.log_events(&root, &episode.events)?;
         self.send_step_series(&format!("{root}/value"), &episode.values)?;
         self.send_step_series(&format!("{root}/torso_z"), &episode.torso_z)?;
         if action_dim > 0 {
@@ -340,6 +362,66 @@ impl Recorder {
             "summary/steps",
             [episode_time()],
             Scalars::new([episode.steps as f64]).columns_of_unit_batches()?,
+        )?;
+        Ok(())
+    }
+
+    /// An agent's events on the step timeline, one send per entity: a text line each in
+    /// `{root}/events`, and their points under `{root}/{kind}` (a plan as a path through its
+    /// landmarks, a reached landmark as a point).
+    fn log_events(&self, root: &str, events: &[AgentEvent]) -> anyhow::Result<()> {
+        if events.is_empty() {
+            return Ok(());
+        }
+        let steps = |events: &[&AgentEvent]| TimeColumn::new_sequence(STEP_TIMELINE, events.iter().map(|e| e.step as i64).collect::<Vec<_>>());
+        let all: Vec<&AgentEvent> = events.iter().collect();
+        self.stream.send_columns(
+            format!("{root}/events"),
+            [steps(&all)],
+            TextLog::update_fields().with_many_text(all.iter().map(|e| e.label.clone())).columns_of_unit_batches()?,
+        )?;
+        let mut kinds: Vec<&str> = events.iter().map(|e| e.kind).collect();
+        kinds.sort_unstable();
+        kinds.dedup();
+        for kind in kinds {
+            let drawn: Vec<&AgentEvent> = events.iter().filter(|e| e.kind == kind && !e.points.is_empty()).collect();
+            if drawn.is_empty() {
+                continue;
+            }
+            let entity = format!("{root}/{kind}");
+            let lift = |p: &[f32; 2]| [p[0], p[1], WAYPOINT_RADIUS];
+            let labels = drawn.iter().map(|e| e.label.clone());
+            if drawn.iter().any(|e| e.points.len() > 1) {
+                self.stream.log_static(entity.as_str(), &LineStrips3D::update_fields().with_radii([PATH_RADIUS]).with_colors([PLAN_COLOR]))?;
+                let strips = drawn.iter().map(|e| e.points.iter().map(lift).collect::<Vec<_>>());
+                self.stream.send_columns(entity.as_str(), [steps(&drawn)], LineStrips3D::new(strips).with_labels(labels).columns_of_unit_batches()?)?;
+            } else {
+                self.stream.log_static(entity.as_str(), &Points3D::update_fields().with_radii([MARKER_RADIUS]).with_colors([PLAN_COLOR]))?;
+                let points = drawn.iter().map(|e| lift(&e.points[0]));
+                self.stream.send_columns(entity.as_str(), [steps(&drawn)], Points3D::new(points).with_labels(labels).columns_of_unit_batches()?)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The agent's landmarks, statically: sample points of the free cells coloured by their
+    /// landmark (`landmarks/map`) and each landmark's decoded position (`landmarks/centres`).
+    pub fn log_landmarks(&self, points: &[[f32; 2]], tokens: &[u32], centres: &[[f32; 2]]) -> anyhow::Result<()> {
+        ensure!(points.len() == tokens.len(), "{} landmark map points for {} tokens", points.len(), tokens.len());
+        self.stream.log_static(
+            "landmarks/map",
+            &Points3D::new(points.iter().map(|p| [p[0], p[1], FLOOR_MARKER_HALF_HEIGHT]))
+                .with_radii([0.2])
+                .with_colors(tokens.iter().map(|&t| landmark_color(t)))
+                .with_labels(tokens.iter().map(|t| format!("landmark {t}")))
+                .with_show_labels(false),
+        )?;
+        self.stream.log_static(
+            "landmarks/centres",
+            &Points3D::new(centres.iter().map(|p| [p[0], p[1], MARKER_RADIUS]))
+                .with_radii([MARKER_RADIUS])
+                .with_colors((0..centres.len()).map(|t| landmark_color(t as u32)))
+                .with_labels((0..centres.len()).map(|t| format!("{t}"))),
         )?;
         Ok(())
     }

@@ -212,3 +212,52 @@ fn flat_baselines_learn_to_reach_pointmaze_goals() {
         assert_eq!(entities.contains_key("/episodes/0/value"), agent != "gcbc", "{agent}: {:?}", entities.keys());
     }
 }
+
+#[test]
+fn qphil_trains_plans_and_reaches_pointmaze_goals() {
+    // QPHIL end to end on the U-maze: the tokenizer and planner fitted by `prepare`, the two
+    // low-level policies by the batch updates, then Algorithm 1 in `waymark eval`, recorded.
+    let tmp = TempDir::new("qphil-pointmaze");
+    let maze = tmp.write("u.toml", U_MAZE);
+    let maze = maze.to_str().unwrap();
+    let data = tmp.0.join("u.npz");
+    let data = data.to_str().unwrap();
+    json(&waymark(&tmp.0, &["--maze-file", maze, "collect", "pointmaze-u-v0", "--kind", "diverse", "--episodes", "100", "--steps", "300", "--out", data, "--json"]));
+    let preset = tmp.write(
+        "q-preset.toml",
+        "name = \"q\"\ndescription = \"test\"\ntrain_steps = 3000\nbatch_size = 256\nlog_every = 500\nvalidate_every = 1000\n\
+         checkpoint_every = 1000\neval_episodes = 20\nactor_hidden = [64, 64]\nvalue_hidden = [64, 64]\n\n[dataset]\nepisodes = 100\nsteps = 300\n\n\
+         [agents.qphil]\ntokenizer = { codebook_size = 6, epochs = 20, batch_size = 4096 }\n\
+         planner = { epochs = 60, epochs_stitched = 20, optimizer = { lr = 1e-3 }, transformer = { d_model = 32, heads = 2, feed_forward = 32, encoder_layers = 1, decoder_layers = 1 } }\n",
+    );
+    let run = tmp.0.join("run");
+    let run_s = run.to_str().unwrap();
+    json(&waymark(&tmp.0, &["--maze-file", maze, "train", "qphil", "--env", "pointmaze-u-v0", "--dataset", data, "--preset", preset.to_str().unwrap(), "--out", run_s, "--json"]));
+    let rows: Vec<serde_json::Value> =
+        std::fs::read_to_string(run.join("metrics.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let stage = |split: &str, key: &str| -> Vec<f64> { rows.iter().filter(|r| r["split"] == split).map(|r| r["metrics"][key].as_f64().unwrap()).collect() };
+    let tokenizer_loss = stage("prepare/tokenizer", "tokenizer/loss");
+    assert!(tokenizer_loss.len() >= 10 && tokenizer_loss.last() < tokenizer_loss.first(), "{tokenizer_loss:?}");
+    assert_eq!(stage("prepare/tokenizer", "tokenizer/codes_used").last(), Some(&6.0));
+    let planner_loss = stage("prepare/planner", "planner/loss");
+    assert!(planner_loss.last() < planner_loss.first(), "{planner_loss:?}");
+    assert!(stage("prepare/sequences", "sequences/stitched")[0] > 0.0);
+    // Both low-level learners train in the batch updates.
+    assert!(!stage("train", "landmark/value/loss").is_empty() && !stage("train", "goal/actor/loss").is_empty());
+
+    // Measured: 5/20 goals (random actions: 0/20), final distance 5.1 m from 8.8 m.
+    let record = run.join("eval.rrd");
+    let eval = json(&waymark(&tmp.0, &["--maze-file", maze, "eval", run_s, "--record", record.to_str().unwrap(), "--json"]));
+    assert!(eval["success_rate"].as_f64().unwrap() >= 0.15, "{eval}");
+    // Plans are sampled (temperature 0.9) from the evaluation's seeded RNG: the same again.
+    let again = json(&waymark(&tmp.0, &["--maze-file", maze, "eval", run_s, "--json"]));
+    assert_eq!(again["mean_final_distance"], eval["mean_final_distance"]);
+    let entities = read_recording(&record).unwrap();
+    for e in ["/landmarks/map", "/landmarks/centres", "/episodes/0/events", "/episodes/0/subgoal"] {
+        assert!(entities.contains_key(e), "{e} missing from {:?}", entities.keys());
+    }
+    // Plans (and the landmarks reached along them) are drawn for the episodes that had one.
+    for kind in ["plan", "reached"] {
+        assert!(entities.keys().any(|k| k.starts_with("/episodes/") && k.ends_with(&format!("/{kind}"))), "no {kind}: {:?}", entities.keys());
+    }
+}

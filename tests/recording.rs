@@ -7,6 +7,7 @@ use common::TempDir;
 use std::path::Path;
 
 use waymark::record::{EpisodeTrace, Recorder, read_recording};
+use waymark_agents::AgentEvent;
 use waymark_envs::maze::builtin_maze;
 
 const SPEC_JSON: &str = r#"{"id": "antmaze-medium-v0", "episode_steps": 1000}"#;
@@ -26,6 +27,10 @@ fn straight_episode(index: usize, points: usize, action_dim: usize) -> EpisodeTr
         waypoints: vec![[4.0, 0.0], [8.0, 0.0]],
         subgoals: (1..points).map(|k| [0.2 * k as f64 + 1.0, 0.5]).collect(),
         values: (1..points).map(|k| k as f64 - points as f64).collect(),
+        events: vec![
+            AgentEvent { step: 0, kind: "plan", label: "plan [1, 2]".into(), points: vec![[4.0, 0.0], [8.0, 0.0]] },
+            AgentEvent { step: 3, kind: "reached", label: "reached landmark 1".into(), points: vec![[4.0, 0.0]] },
+        ],
         success: index.is_multiple_of(2),
         steps: points - 1,
         xy,
@@ -90,6 +95,12 @@ fn recording_holds_maze_spec_and_episode() {
         assert_eq!(series.rows, step_rows + static_rows, "{name}");
     }
     has("/episodes/0/action", "SeriesLines");
+    // The agent's events on the step timeline: text lines, a plan's path, a reached landmark.
+    has("/episodes/0/events", "TextLog");
+    assert_eq!(entity("/episodes/0/events").rows, 2);
+    has("/episodes/0/plan", "LineStrips3D");
+    has("/episodes/0/reached", "Points3D");
+    assert_eq!(entity("/episodes/0/plan").timelines, ["step".to_string()].into());
 
     for name in ["/summary/success", "/summary/steps"] {
         has(name, "Scalars");

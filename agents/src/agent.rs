@@ -33,7 +33,7 @@ pub enum AgentError {
     Invalid(String),
 }
 
-/// What an agent is built for: the data's dimensions and the run's seed.
+/// What an agent is built for: the data's dimensions, the maze, and the run's seed.
 #[derive(Clone, Debug)]
 pub struct AgentContext {
     pub obs_dim: usize,
@@ -42,6 +42,28 @@ pub struct AgentContext {
     pub action_dim: usize,
     /// Seed of the agent's weights (the training loop derives it from the run seed).
     pub seed: u64,
+    /// The maze, for agents that size themselves by it (QPHIL's landmark count); `None` when
+    /// unknown (toy data).
+    pub maze: Option<MazeFacts>,
+}
+
+/// What an agent may know of its maze.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MazeFacts {
+    pub free_cells: usize,
+    /// Width and height of the grid in metres (x, y).
+    pub extent: [f64; 2],
+}
+
+/// Something an agent did in an episode, for recordings: when, of which kind (`"plan"`, the
+/// entity it is drawn under), what (`"plan [3, 5, 9]"`), and world xy points to draw (a plan's
+/// landmarks).
+#[derive(Clone, Debug, PartialEq)]
+pub struct AgentEvent {
+    pub step: usize,
+    pub kind: &'static str,
+    pub label: String,
+    pub points: Vec<[f32; 2]>,
 }
 
 /// An agent's settings; serialised with a `"type"` tag naming the agent.
@@ -99,8 +121,18 @@ pub fn config_from_json(value: serde_json::Value) -> Result<Box<dyn AgentConfig>
     serde_json::from_value(value).map_err(|e| AgentError::Invalid(format!("agent config: {e}")))
 }
 
+/// The landmark of each drawn position, and every landmark's decoded xy.
+pub type LandmarkMap = (Vec<u32>, Vec<[f32; 2]>);
+
 /// A learner.
 pub trait Agent: Send {
+    /// Fits what needs the whole training dataset before the batch updates (QPHIL's tokenizer
+    /// and planner) and returns metric rows `(stage, metrics)` for the log. Called at the start
+    /// of every training run, resumed ones included: an agent restored from a checkpoint only
+    /// rebuilds what it derives from the data. Most agents need nothing.
+    fn prepare(&mut self, _data: &waymark_datasets::Dataset, _seed: u64) -> Result<Vec<(String, Metrics)>, AgentError> {
+        Ok(Vec::new())
+    }
     /// One gradient step on `batch`; returns the step's metrics.
     fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError>;
     /// The training losses on `batch` without changing the agent (validation).
@@ -121,6 +153,28 @@ pub trait Agent: Send {
     /// The subgoal state (full observation) the agent heads for at each row, for drawing;
     /// `None` for flat agents and for subgoals that are not states (HIQL's representation).
     fn subgoals(&self, _observations: &[f32], _goals: &[f32], _rows: usize) -> Result<Option<Vec<Vec<f32>>>, AgentError> {
+        Ok(None)
+    }
+    /// A new evaluation episode begins in `slot` (agents with per-episode state forget the
+    /// slot's last episode).
+    fn start_episode(&self, _slot: usize) {}
+    /// Actions for the episodes running in `slots`, one row each. Agents that keep a plan per
+    /// episode (QPHIL) override this; the others act as [`Agent::act`].
+    fn act_episodes(&self, slots: &[usize], observations: &[f32], goals: &[f32], temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        self.act(observations, goals, slots.len(), temperature, rng)
+    }
+    /// The xy each episode in `slots` heads for now (HIQL's subgoal, QPHIL's landmark), for
+    /// drawing; `None` for flat agents.
+    fn episode_subgoals(&self, slots: &[usize], observations: &[f32], goals: &[f32]) -> Result<Option<Vec<[f32; 2]>>, AgentError> {
+        Ok(self.subgoals(observations, goals, slots.len())?.map(|rows| rows.iter().map(|g| [g[0], g[1]]).collect()))
+    }
+    /// What happened so far in the episode of `slot` (plans, landmarks reached), for recordings.
+    fn episode_events(&self, _slot: usize) -> Vec<AgentEvent> {
+        Vec::new()
+    }
+    /// For drawing landmark maps: the landmark of each world xy in `xy` (pairs) and the decoded
+    /// position of every landmark; `None` for agents without landmarks.
+    fn landmark_map(&self, _xy: &[f32]) -> Result<Option<LandmarkMap>, AgentError> {
         Ok(None)
     }
     /// Every tensor needed to continue training exactly: parameters, targets, optimiser state.

@@ -31,6 +31,10 @@ pub struct Preset {
     pub value_hidden: Option<Vec<usize>>,
     /// The dataset collected when none is given.
     pub dataset: PresetDataset,
+    /// Agent settings of this budget, `[agents.NAME]` tables merged into the configs of that
+    /// agent type or name (QPHIL's tokenizer and planner epochs).
+    #[serde(default)]
+    pub agents: toml::Table,
 }
 
 /// Size of the dataset a preset collects.
@@ -108,16 +112,42 @@ fn merge(base: &mut serde_json::Value, patch: &serde_json::Value) {
     }
 }
 
-/// `config` with the [`MAZE_SETTINGS`] for `maze` and the config's name merged in, and whether
-/// there were any. A setting the agent does not have is an error (the configs deny unknown
-/// fields).
+/// `config` with the [`MAZE_SETTINGS`] for `maze` merged in, and whether there were any.
 pub fn apply_maze_settings(config: Box<dyn AgentConfig>, maze: &str) -> Result<(Box<dyn AgentConfig>, bool), AgentError> {
     let table: toml::Table = toml::from_str(MAZE_SETTINGS).map_err(|e| AgentError::Invalid(format!("presets/mazes.toml: {e}")))?;
-    let Some(patch) = table.get(maze).and_then(|m| m.get(config.name())) else { return Ok((config, false)) };
-    let patch = serde_json::to_value(patch).map_err(|e| AgentError::Invalid(format!("presets/mazes.toml: {e}")))?;
+    match table.get(maze).and_then(toml::Value::as_table) {
+        Some(agents) => apply_agent_tables(config, agents, &format!("presets/mazes.toml [{maze}]")),
+        None => Ok((config, false)),
+    }
+}
+
+/// `config` with a preset's `[agents.*]` tables merged in, and whether there were any.
+pub fn apply_preset_settings(config: Box<dyn AgentConfig>, preset: &Preset) -> Result<(Box<dyn AgentConfig>, bool), AgentError> {
+    apply_agent_tables(config, &preset.agents, &format!("preset {} [agents]", preset.name))
+}
+
+/// Merges `tables[type]` and then `tables[name]` (when the config's name is not its type tag,
+/// as `qphil-noaug` of type `qphil`) into `config`. A setting the agent does not have is an
+/// error (the configs deny unknown fields).
+fn apply_agent_tables(config: Box<dyn AgentConfig>, tables: &toml::Table, origin: &str) -> Result<(Box<dyn AgentConfig>, bool), AgentError> {
     let mut json = serde_json::to_value(&config).map_err(|e| AgentError::Invalid(e.to_string()))?;
-    merge(&mut json, &patch);
-    let merged = config_from_json(json).map_err(|e| AgentError::Invalid(format!("presets/mazes.toml [{maze}.{}]: {e}", config.name())))?;
+    let kind = json.get("type").and_then(serde_json::Value::as_str).unwrap_or_default().to_string();
+    let mut keys = vec![kind.clone()];
+    if config.name() != kind {
+        keys.push(config.name().to_string());
+    }
+    let mut applied = false;
+    for key in &keys {
+        if let Some(patch) = tables.get(key) {
+            let patch = serde_json::to_value(patch).map_err(|e| AgentError::Invalid(format!("{origin}: {e}")))?;
+            merge(&mut json, &patch);
+            applied = true;
+        }
+    }
+    if !applied {
+        return Ok((config, false));
+    }
+    let merged = config_from_json(json).map_err(|e| AgentError::Invalid(format!("{origin} [{}]: {e}", keys.join(" / "))))?;
     Ok((merged, true))
 }
 

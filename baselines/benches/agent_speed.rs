@@ -58,7 +58,7 @@ fn main() {
             let preset = Preset::load(preset_name).unwrap();
             let mut config = default_config(agent).unwrap();
             config.apply_preset(&preset);
-            let ctx = AgentContext { obs_dim: OBS_DIM, goal_dim: OBS_DIM, action_dim: ACTION_DIM, seed: 0 };
+            let ctx = AgentContext { obs_dim: OBS_DIM, goal_dim: OBS_DIM, action_dim: ACTION_DIM, seed: 0, maze: None };
             let mut learner = config.build(&ctx).unwrap();
             let sampler = GoalSampler::new(&data, config.sampler()).unwrap();
             let mut batch = GoalBatch::default();

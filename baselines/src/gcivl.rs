@@ -10,12 +10,11 @@
 
 use std::collections::HashMap;
 
-use candle_core::{Tensor, Var};
+use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{concat_rows, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, BatchTensors, NamedConfig};
-use waymark_agents::nn::goal_value::ivl_value_loss;
-use waymark_agents::nn::losses::awr_loss;
-use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalValue, GoalValueConfig};
+use waymark_agents::agent::{gradient_step, group_tensors, load_groups, BatchTensors, NamedConfig};
+use waymark_agents::ivl::{IvlInputs, IvlLearner, IvlSettings};
+use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig};
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
 use waymark_envs::rng::{rng_from_seed, WaymarkRng};
 
@@ -77,12 +76,9 @@ impl AgentConfig for GcivlConfig {
 
     fn build(&self, ctx: &AgentContext) -> Result<Box<dyn Agent>, AgentError> {
         let mut rng = rng_from_seed(ctx.seed);
-        let value = GoalValue::new(&self.value, ctx.obs_dim, ctx.goal_dim, &mut rng)?;
-        let actor = GaussianPolicy::new(self.actor.clone(), ctx.obs_dim + ctx.goal_dim, ctx.action_dim, &mut rng)?;
-        let mut params = value.params("value");
-        params.extend(actor.params("actor"));
-        let optimizer = Adam::new(self.optimizer.clone(), params);
-        Ok(Box::new(Gcivl { config: self.clone(), value, actor, optimizer }))
+        let learner = IvlLearner::new(&self.value, &self.actor, (ctx.obs_dim, ctx.goal_dim, ctx.action_dim), "", &mut rng)?;
+        let optimizer = Adam::new(self.optimizer.clone(), learner.params());
+        Ok(Box::new(Gcivl { config: self.clone(), learner, optimizer }))
     }
 
     fn clone_box(&self) -> Box<dyn AgentConfig> {
@@ -93,40 +89,22 @@ impl AgentConfig for GcivlConfig {
 /// A GCIVL agent.
 pub struct Gcivl {
     config: GcivlConfig,
-    value: GoalValue,
-    actor: GaussianPolicy,
+    learner: IvlLearner,
     optimizer: Adam,
 }
 
-impl Gcivl {
-    /// Every parameter a checkpoint holds (the optimiser's state aside): networks and targets.
-    fn checkpoint_groups(&self) -> Vec<(String, Var)> {
-        let mut groups = self.actor.params("actor");
-        groups.extend(self.value.params("value"));
-        groups.extend(self.value.target_params("value_target"));
-        groups
+impl GcivlConfig {
+    /// The learner's loss settings; the value's discount is the sampler's.
+    pub fn settings(&self) -> IvlSettings {
+        IvlSettings { discount: self.sampler.discount, expectile: self.expectile, temperature: self.temperature }
     }
+}
 
-    /// The total loss and its metrics.
+impl Gcivl {
     fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
         let t = BatchTensors::new(batch)?;
-        let value = ivl_value_loss(&self.value, &t.ivl(), self.config.sampler.discount, self.config.expectile)?;
-
-        let (obs, goals) = (&t.observations, &t.actor_goals);
-        let adv = (self.value.mean_value_detached(&t.next_observations, goals)? - self.value.mean_value_detached(obs, goals)?)?;
-        let log_prob = self.actor.log_prob(&Tensor::cat(&[obs, goals], 1)?, &t.actions)?;
-        let (actor_loss, weights) = awr_loss(&log_prob, &adv, self.config.temperature)?;
-
-        let metrics = vec![
-            ("value/loss".to_string(), scalar_mean(&value.loss)?),
-            ("value/mean".to_string(), value.value_mean),
-            ("value/advantage".to_string(), value.advantage_mean),
-            ("actor/loss".to_string(), scalar_mean(&actor_loss)?),
-            ("actor/advantage".to_string(), scalar_mean(&adv)?),
-            ("actor/awr_weight".to_string(), scalar_mean(&weights)?),
-            ("actor/std".to_string(), self.actor.mean_std()?),
-        ];
-        Ok(((value.loss + actor_loss)?, metrics))
+        let inputs = IvlInputs { value: t.ivl(), actions: &t.actions, actor_goals: &t.actor_goals };
+        self.learner.loss(&inputs, self.config.settings())
     }
 }
 
@@ -134,7 +112,7 @@ impl Agent for Gcivl {
     fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
         let (loss, mut metrics) = self.loss(batch)?;
         // The HIQL repository averages the target toward the pre-update parameters.
-        self.value.update_targets(self.config.target_update_rate)?;
+        self.learner.value.update_targets(self.config.target_update_rate)?;
         metrics.extend(gradient_step(&mut self.optimizer, &loss)?);
         Ok(metrics)
     }
@@ -144,22 +122,21 @@ impl Agent for Gcivl {
     }
 
     fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
-        Ok(self.actor.act(&concat_rows(observations, goals, rows)?, temperature, rng)?)
+        self.learner.act(observations, goals, rows, temperature, rng)
     }
 
     fn value(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<f32>>, AgentError> {
-        let v = self.value.mean_value_detached(&rows_tensor(observations, rows)?, &rows_tensor(goals, rows)?)?;
-        Ok(Some(v.to_vec1::<f32>()?))
+        Ok(Some(self.learner.values(observations, goals, rows)?))
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
-        let mut tensors = group_tensors(&self.checkpoint_groups());
+        let mut tensors = group_tensors(&self.learner.checkpoint_groups());
         tensors.extend(self.optimizer.state()?);
         Ok(tensors)
     }
 
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
-        load_groups(&self.checkpoint_groups(), tensors)?;
+        load_groups(&self.learner.checkpoint_groups(), tensors)?;
         Ok(self.optimizer.load_state(tensors)?)
     }
 }

@@ -73,7 +73,7 @@ fn every_baseline_is_registered_under_its_name() {
 #[test]
 fn every_baseline_trains_and_its_state_round_trips() {
     let data = circle_data();
-    let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0 };
+    let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0, maze: None };
     for name in BASELINES {
         let config = small_config(name);
         let mut agent = config.build(&ctx).unwrap();
@@ -123,7 +123,7 @@ fn every_baseline_trains_and_its_state_round_trips() {
 #[test]
 fn hiql_subgoals_are_states_without_the_representation_only() {
     let data = circle_data();
-    let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0 };
+    let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0, maze: None };
     let mut batch = GoalBatch::default();
     let config = small_config("hiql-norep");
     GoalSampler::new(&data, config.sampler()).unwrap().sample(4, &mut rng_from_seed(0), &mut batch);

@@ -22,8 +22,9 @@ use crate::error::DatasetError;
 /// Bumped whenever the same settings would collect different data (v2: runs of fewer than ten
 /// episodes get one validation episode of their own instead of a copy of the last one; v3: the ant
 /// gait reads its phase from the legs instead of running a hidden clock; v4: the ant gait holds the
-/// body's heading at 0 instead of letting it drift).
-pub const COLLECTOR_VERSION: u32 = 4;
+/// body's heading at 0 instead of letting it drift; v5: every episode walks with the default
+/// gait instead of a randomised one).
+pub const COLLECTOR_VERSION: u32 = 5;
 
 /// A collected goal lies this far (m, per axis, uniform) from its cell centre (OGBench's
 /// `add_noise_to_goal`); walls start 2 m from the centre, so goals stay inside their cell.
@@ -108,7 +109,10 @@ fn collect_episode(env: &mut MazeEnv, settings: &CollectSettings, seed: u64) -> 
         DatasetKind::Play => config.maze.play_goal_cells(),
     };
     let start = free[rng.random_range(0..free.len())];
-    let gait = GaitParams::randomized(&mut rng);
+    // One gait for every episode, like D4RL's single expert: GCBC cloned the per-episode random
+    // gaits of collector v4 (its stride is hidden state the observation does not show) less
+    // well (`docs/results/gcbc.md`).
+    let gait = GaitParams::default();
     let mut obs = env.reset_to(grid.cell_center(start), rng.random());
     let mut goal = draw_goal(&grid, &goal_cells, Some(start), &mut rng);
     let mut oracle = OracleNavigator::new(&grid, robot, gait, settings.noise);

@@ -18,10 +18,11 @@ use waymark::record::{task_counts, EpisodeTrace, Recorder};
 use waymark_agents::Agent;
 use waymark_datasets::fsutil::write_atomic;
 use waymark_envs::rng::{derive_seed, rng_from_seed};
+use waymark_envs::maze::{MazeGrid, CELL_SIZE};
 use waymark_envs::{Env, MazeEnv, ResetOptions};
 use waymark_registry::{EnvSpec, Registry};
 
-use super::train::{load_agent, RunFile};
+use super::train::{load_agent, maze_facts, RunFile};
 
 /// Envs stepped together; more only adds memory once both cores are busy.
 const MAX_PARALLEL_ENVS: usize = 64;
@@ -105,7 +106,7 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
     let probe = spec.make().with_context(|| format!("cannot build {env_id}"))?;
     let obs_dim = probe.observation_space().dim();
     let action_dim = probe.action_space().dim();
-    let ctx = waymark_agents::AgentContext { obs_dim, goal_dim: obs_dim, action_dim, seed: 0 };
+    let ctx = waymark_agents::AgentContext { obs_dim, goal_dim: obs_dim, action_dim, seed: 0, maze: Some(maze_facts(probe.grid())) };
     // A checkpoint for other dimensions fails to load with the mismatching tensor named.
     let (agent, step) = load_agent(&run, &args.run, &ctx)?;
     anyhow::ensure!(step > 0, "{} has no checkpoint yet: train it first", args.run.display());
@@ -141,12 +142,34 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
         recorder.log_document("run/config", &serde_json::to_string_pretty(&run)?)?;
         recorder.log_document("eval/report", &serde_json::to_string_pretty(&report)?)?;
         recorder.log_maze(probe.grid())?;
+        log_landmarks(&recorder, agent.as_ref(), probe.grid())?;
         for trace in &traces {
             recorder.log_episode(trace)?;
         }
         recorder.finish()?;
     }
     Ok((report, traces))
+}
+
+/// The agent's landmark map over the free cells (a 0.5 m lattice), if it has landmarks.
+fn log_landmarks(recorder: &Recorder, agent: &dyn Agent, grid: &MazeGrid) -> Result<()> {
+    const SPACING: f64 = 0.5;
+    let per_cell = (CELL_SIZE / SPACING) as usize;
+    let points: Vec<[f32; 2]> = grid
+        .free_cells()
+        .flat_map(|c| {
+            let [cx, cy] = grid.cell_center(c);
+            (0..per_cell * per_cell).map(move |k| {
+                let offset = |i: usize| (i as f64 + 0.5) * SPACING - CELL_SIZE / 2.0;
+                [(cx + offset(k % per_cell)) as f32, (cy + offset(k / per_cell)) as f32]
+            })
+        })
+        .collect();
+    let flat: Vec<f32> = points.iter().flatten().copied().collect();
+    if let Some((tokens, centres)) = agent.landmark_map(&flat)? {
+        recorder.log_landmarks(&points, &tokens, &centres)?;
+    }
+    Ok(())
 }
 
 /// One env slot of the batch: the episode it runs and what it has seen.
@@ -172,6 +195,7 @@ pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u6
     for k in 0..width {
         let mut env = spec.make()?;
         let (obs, goal, trace) = start_episode(&mut env, k, seed)?;
+        agent.start_episode(k);
         slots.push(Some(Slot { env, obs, goal, trace }));
     }
     let mut next = width;
@@ -186,10 +210,10 @@ pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u6
             observations.extend(slot.obs.iter().map(|v| *v as f32));
             goals.extend_from_slice(&slot.goal);
         }
-        let actions = agent.act(&observations, &goals, active.len(), temperature, &mut rng)?;
+        let actions = agent.act_episodes(&active, &observations, &goals, temperature, &mut rng)?;
         if diagnostics {
             let values = agent.value(&observations, &goals, active.len())?;
-            let subgoals = agent.subgoals(&observations, &goals, active.len())?;
+            let subgoals = agent.episode_subgoals(&active, &observations, &goals)?;
             for (k, slot) in slots.iter_mut().filter_map(Option::as_mut).enumerate() {
                 if let Some(v) = &values {
                     slot.trace.values.push(f64::from(v[k]));
@@ -218,8 +242,10 @@ pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u6
                 continue;
             }
             let slot = slots[i].as_mut().expect("active");
+            slot.trace.events = agent.episode_events(i);
             if next < episodes {
                 let (obs, goal, trace) = start_episode(&mut slot.env, next, seed)?;
+                agent.start_episode(i);
                 next += 1;
                 slot.obs = obs;
                 slot.goal = goal;

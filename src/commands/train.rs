@@ -20,14 +20,15 @@ use serde::{Deserialize, Serialize};
 
 use waymark::record::Recorder;
 use waymark_agents::agent::{config_from_json, default_config};
-use waymark_agents::preset::apply_maze_settings;
+use waymark_agents::preset::{apply_maze_settings, apply_preset_settings};
 use waymark_agents::nn::checkpoint;
-use waymark_agents::{Agent, AgentConfig, AgentContext, GoalBatch, GoalSampler, Preset};
+use waymark_agents::{Agent, AgentConfig, AgentContext, GoalBatch, GoalSampler, MazeFacts, Preset};
 use waymark_datasets::cache::{cached_path, data_dir};
 use waymark_datasets::collect::{CollectSettings, COLLECTOR_VERSION};
 use waymark_datasets::fsutil::write_atomic;
 use waymark_datasets::npz::val_path;
 use waymark_datasets::{read_npz_with_val, Dataset};
+use waymark_envs::maze::{MazeGrid, CELL_SIZE};
 use waymark_envs::rng::{derive_seed, rng_from_seed};
 use waymark_registry::Registry;
 
@@ -136,6 +137,8 @@ fn prepare_run(args: &TrainArgs, registry: &Registry, quiet: bool) -> Result<Run
         }
         agent = tuned;
     }
+    // The budget's own agent settings (QPHIL's stage epochs) apply to every config.
+    let (agent, _) = apply_preset_settings(agent, &preset)?;
     let dataset = match &args.dataset {
         Some(path) => path.clone(),
         None => {
@@ -225,8 +228,13 @@ pub struct MetricsRow {
     pub metrics: BTreeMap<String, f64>,
 }
 
-/// Drops rows past `step` (written after the checkpoint a resumed run restarts from).
-fn truncate_metrics(path: &Path, step: u64) -> Result<Vec<MetricsRow>> {
+/// The split of the rows an agent's [`Agent::prepare`] stage writes (`prepare/tokenizer`, ...);
+/// their `step` counts within the stage.
+const PREPARE_SPLIT: &str = "prepare/";
+
+/// Drops update rows past `step` (written after the checkpoint a resumed run restarts from),
+/// or every row when the run starts afresh (`None`).
+fn truncate_metrics(path: &Path, step: Option<u64>) -> Result<Vec<MetricsRow>> {
     if !path.exists() {
         return Ok(Vec::new());
     }
@@ -235,7 +243,7 @@ fn truncate_metrics(path: &Path, step: u64) -> Result<Vec<MetricsRow>> {
         .lines()
         .filter(|l| !l.trim().is_empty())
         .filter_map(|l| serde_json::from_str::<MetricsRow>(l).ok()) // a torn last line is dropped
-        .filter(|r| r.step <= step)
+        .filter(|r| step.is_some_and(|s| r.split.starts_with(PREPARE_SPLIT) || r.step <= s))
         .collect();
     let mut out = String::new();
     for r in &rows {
@@ -246,9 +254,14 @@ fn truncate_metrics(path: &Path, step: u64) -> Result<Vec<MetricsRow>> {
     Ok(rows)
 }
 
-/// Dimensions the agent is built for.
-pub fn agent_context(data: &Dataset, seed: u64) -> AgentContext {
-    AgentContext { obs_dim: data.obs_dim(), goal_dim: data.obs_dim(), action_dim: data.action_dim(), seed: derive_seed(seed, 0) }
+/// What the agent is built for: the data's dimensions and the maze.
+pub fn agent_context(data: &Dataset, grid: &MazeGrid, seed: u64) -> AgentContext {
+    AgentContext { obs_dim: data.obs_dim(), goal_dim: data.obs_dim(), action_dim: data.action_dim(), seed: derive_seed(seed, 0), maze: Some(maze_facts(grid)) }
+}
+
+/// The maze facts agents may size themselves by.
+pub fn maze_facts(grid: &MazeGrid) -> MazeFacts {
+    MazeFacts { free_cells: grid.num_free(), extent: [CELL_SIZE * grid.cols() as f64, CELL_SIZE * grid.rows() as f64] }
 }
 
 /// Trains (or resumes) the run described by `args`.
@@ -258,14 +271,32 @@ pub fn train(args: &TrainArgs, registry: &Registry, show_progress: bool) -> Resu
     let (train_data, val_data) =
         read_npz_with_val(&run.dataset).with_context(|| format!("loading {} (and {})", run.dataset.display(), val_path(&run.dataset).display()))?;
     let val_data = val_data.with_context(|| format!("{} has no -val twin for the validation loss", run.dataset.display()))?;
-    let ctx = agent_context(&train_data, run.seed);
+    let spec = registry.spec(&run.env)?;
+    let ctx = agent_context(&train_data, &spec.config.maze.grid, run.seed);
+    let resumed = !checkpoints(dir)?.is_empty();
     let (mut agent, start_step) = load_agent(&run, dir, &ctx)?;
     let sampler = GoalSampler::new(&train_data, run.agent.sampler()).map_err(anyhow::Error::msg)?;
     let val_sampler = GoalSampler::new(&val_data, run.agent.sampler()).map_err(anyhow::Error::msg)?;
     let preset = &run.preset;
     let metrics_path = dir.join("metrics.jsonl");
-    let mut rows = truncate_metrics(&metrics_path, start_step)?;
+    let mut rows = truncate_metrics(&metrics_path, resumed.then_some(start_step))?;
     let mut metrics_file = std::fs::OpenOptions::new().create(true).append(true).open(&metrics_path)?;
+    // Whole-dataset stages (QPHIL's tokenizer and planner); a restored agent skips the fitting.
+    let prepared = agent.prepare(&train_data, derive_seed(run.seed, 3)).context("preparing the agent on the training data")?;
+    if !prepared.is_empty() {
+        let mut stage_steps: BTreeMap<String, u64> = BTreeMap::new();
+        for (stage, metrics) in prepared {
+            let step = stage_steps.entry(stage.clone()).or_default();
+            *step += 1;
+            let row = MetricsRow { step: *step, split: format!("{PREPARE_SPLIT}{stage}"), metrics: metrics.into_iter().collect() };
+            writeln!(metrics_file, "{}", serde_json::to_string(&row)?)?;
+            rows.push(row);
+        }
+        metrics_file.flush()?;
+        // The fitted stages are kept even if the run is killed before its first update
+        // checkpoint.
+        save_checkpoint(dir, agent.as_ref(), run.agent.name(), start_step)?;
+    }
     let batch_seed = derive_seed(run.seed, 1);
     let val_seed = derive_seed(run.seed, 2);
 

@@ -378,10 +378,10 @@ mod tests {
         };
         let out = at(vec![5], vec![vec![1, 2, 3], vec![1, 2, 4], vec![1, 2]]);
         // Positions 0 and 1 are the same whatever follows, or when nothing does.
-        for row in 1..3 {
-            for pos in 0..2 {
-                for (a, b) in out[0][pos].iter().zip(&out[row][pos]) {
-                    assert!((a - b).abs() < 1e-5, "row {row} pos {pos}: {a} vs {b}");
+        for row in &out[1..] {
+            for (pos, (first, other)) in out[0].iter().zip(row).take(2).enumerate() {
+                for (a, b) in first.iter().zip(other) {
+                    assert!((a - b).abs() < 1e-5, "pos {pos}: {a} vs {b}");
                 }
             }
         }

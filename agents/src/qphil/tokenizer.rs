@@ -39,12 +39,13 @@ use crate::nn::{tensor, Activation, Adam, AdamConfig, Mlp, MlpSpec};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TokenizerConfig {
-    /// Number of landmarks K (paper: 24 medium, 32 large, 48 ultra, 96 extreme; the per-maze
-    /// settings set it).
-    pub codebook_size: usize,
+    /// Number of landmarks K (paper: 24 medium, 32 large, 48 ultra, 96 extreme, set by the
+    /// per-maze settings). `None`: from the maze's free area, see
+    /// [`TokenizerConfig::resolve_for_maze`].
+    pub codebook_size: Option<usize>,
     /// Positions are divided by these per axis before encoding (paper's "norm coef": [90, 55]
-    /// medium, [40, 30] large, [55, 40] ultra, [90, 50] extreme).
-    pub norm_coef: [f64; 2],
+    /// medium, [40, 30] large, [55, 40] ultra, [90, 50] extreme). `None`: from the maze's extent.
+    pub norm_coef: Option<[f64; 2]>,
     /// Std (m) of the Gaussian noise added to training positions before normalising (2.0).
     pub position_noise: f64,
     /// Hidden widths of the encoder and of the decoder (2 layers of 16, ReLU).
@@ -76,8 +77,8 @@ pub struct TokenizerConfig {
 impl Default for TokenizerConfig {
     fn default() -> TokenizerConfig {
         TokenizerConfig {
-            codebook_size: 24,
-            norm_coef: [90.0, 55.0],
+            codebook_size: None,
+            norm_coef: None,
             position_noise: 2.0,
             hidden: vec![16, 16],
             latent_dim: 8,
@@ -95,18 +96,43 @@ impl Default for TokenizerConfig {
     }
 }
 
+/// Landmarks per free cell for mazes without a codebook size: the paper's large, ultra and
+/// extreme mazes have 0.70, 0.54 and 0.55 (32 / 46, 48 / 89, 96 / 176 free cells).
+pub const LANDMARKS_PER_FREE_CELL: f64 = 0.55;
+/// The fewest landmarks a scaled codebook gets (the paper's medium maze: 24 for 26 cells).
+pub const MIN_LANDMARKS: usize = 24;
+/// Normalisation per metre of maze extent for mazes without one: the paper's large, ultra and
+/// extreme coefficients are 0.78-0.94 of their extents (medium's, 2.8 and 1.7, stand apart).
+pub const NORM_PER_METRE: f64 = 0.85;
+
 impl TokenizerConfig {
+    /// Fills the per-maze fields left `None`: `K = max(24, round(0.55 x free cells))` and the
+    /// normalisation `0.85 x` the maze's extent (m) per axis.
+    pub fn resolve_for_maze(&mut self, free_cells: usize, extent: [f64; 2]) {
+        self.codebook_size.get_or_insert(MIN_LANDMARKS.max((LANDMARKS_PER_FREE_CELL * free_cells as f64).round() as usize));
+        self.norm_coef.get_or_insert([NORM_PER_METRE * extent[0], NORM_PER_METRE * extent[1]]);
+    }
+
+    /// The resolved codebook size and normalisation; an error names what is missing.
+    pub fn resolved(&self) -> Result<(usize, [f64; 2]), String> {
+        match (self.codebook_size, self.norm_coef) {
+            (Some(k), Some(norm)) => Ok((k, norm)),
+            _ => Err("the tokenizer's codebook_size and norm_coef are unset and no maze was given to derive them from".into()),
+        }
+    }
+
     /// Gradient steps for `states` dataset states: `epochs` passes at `batch_size`.
     pub fn train_steps(&self, states: usize) -> usize {
         (self.epochs * states).div_ceil(self.batch_size.max(1))
     }
 
     pub fn validate(&self) -> Result<(), String> {
-        if self.codebook_size < 2 || self.latent_dim == 0 || self.batch_size == 0 {
+        let (k, norm) = self.resolved()?;
+        if k < 2 || self.latent_dim == 0 || self.batch_size == 0 {
             return Err("the tokenizer needs at least 2 codes, a latent dimension and a batch size".into());
         }
-        if self.norm_coef.iter().any(|c| !(c.is_finite() && *c > 0.0)) {
-            return Err(format!("norm_coef must be positive, not {:?}", self.norm_coef));
+        if norm.iter().any(|c| !(c.is_finite() && *c > 0.0)) {
+            return Err(format!("norm_coef must be positive, not {norm:?}"));
         }
         if !(0.0..1.0).contains(&self.codebook_decay) {
             return Err(format!("codebook_decay must lie in [0, 1), not {}", self.codebook_decay));
@@ -129,6 +155,7 @@ pub struct TripletBatch {
 pub struct TripletSampler<'a> {
     dataset: &'a Dataset,
     config: &'a TokenizerConfig,
+    norm: [f64; 2],
     /// Trajectory `[start, end)` of every row.
     bounds: Vec<(u32, u32)>,
 }
@@ -150,15 +177,16 @@ impl<'a> TripletSampler<'a> {
                 config.window
             )));
         }
-        Ok(TripletSampler { dataset, config, bounds })
+        let (_, norm) = config.resolved().map_err(AgentError::Invalid)?;
+        Ok(TripletSampler { dataset, config, norm, bounds })
     }
 
     /// The normalised position of row `i`, plus training noise.
     fn position(&self, i: usize, rng: &mut WaymarkRng, out: &mut Vec<f32>) {
         let obs = self.dataset.observations().row(i);
-        for axis in 0..2 {
-            let noisy = f64::from(obs[axis]) + self.config.position_noise * standard_normal(rng);
-            out.push((noisy / self.config.norm_coef[axis]) as f32);
+        for (&v, norm) in obs[..2].iter().zip(self.norm) {
+            let noisy = f64::from(v) + self.config.position_noise * standard_normal(rng);
+            out.push((noisy / norm) as f32);
         }
     }
 
@@ -190,6 +218,9 @@ impl<'a> TripletSampler<'a> {
 /// The trained (or training) tokenizer.
 pub struct Tokenizer {
     config: TokenizerConfig,
+    /// The resolved codebook size and normalisation.
+    k: usize,
+    norm: [f64; 2],
     encoder: Mlp,
     decoder: Mlp,
     /// `(K, latent)` codes, and their EMA cluster sizes and encoding sums.
@@ -240,12 +271,13 @@ impl Tokenizer {
     /// `codebook_size` of them), the encoder and decoder from `rng`.
     pub fn new(config: TokenizerConfig, init_positions: &[f32], rng: &mut WaymarkRng) -> Result<Tokenizer, AgentError> {
         config.validate().map_err(AgentError::Invalid)?;
-        let (k, dim) = (config.codebook_size, config.latent_dim);
+        let (k, norm) = config.resolved().map_err(AgentError::Invalid)?;
+        let dim = config.latent_dim;
         let mlp = |input, output| MlpSpec { input, hidden: config.hidden.clone(), output, activation: Activation::Relu, layer_norm: false, output_init_scale: 1.0 };
         let encoder = Mlp::new(mlp(2, dim), rng)?;
         let decoder = Mlp::new(mlp(dim, 2), rng)?;
         let optimizer = Adam::new(config.optimizer.clone(), vec![("tokenizer.encoder".into(), encoder.params().clone()), ("tokenizer.decoder".into(), decoder.params().clone())]);
-        let mut tokenizer = Tokenizer { config, encoder, decoder, codebook: vec![0.0; k * dim], cluster_size: vec![1.0; k], embed_sum: vec![0.0; k * dim], optimizer };
+        let mut tokenizer = Tokenizer { config, k, norm, encoder, decoder, codebook: vec![0.0; k * dim], cluster_size: vec![1.0; k], embed_sum: vec![0.0; k * dim], optimizer };
         let rows = init_positions.len() / 2;
         if rows < k {
             return Err(AgentError::Invalid(format!("the tokenizer needs at least {k} states to start its codebook, got {rows}")));
@@ -262,7 +294,7 @@ impl Tokenizer {
 
     /// Normalised positions (no noise) of raw xy rows.
     fn normalise(&self, xy: &[f32]) -> Vec<f32> {
-        xy.chunks(2).flat_map(|p| [(f64::from(p[0]) / self.config.norm_coef[0]) as f32, (f64::from(p[1]) / self.config.norm_coef[1]) as f32]).collect()
+        xy.chunks(2).flat_map(|p| [(f64::from(p[0]) / self.norm[0]) as f32, (f64::from(p[1]) / self.norm[1]) as f32]).collect()
     }
 
     /// Encodings `g(s)` of raw xy rows (outside the autograd graph).
@@ -278,6 +310,11 @@ impl Tokenizer {
         Ok(nearest_codes(&encodings, &self.codebook, self.config.latent_dim).into_iter().map(|k| k as Token).collect())
     }
 
+    /// Number of landmarks K.
+    pub fn codebook_size(&self) -> usize {
+        self.k
+    }
+
     /// The `(K, latent)` codebook, row-major.
     pub fn codebook(&self) -> &[f32] {
         &self.codebook
@@ -285,17 +322,17 @@ impl Tokenizer {
 
     /// Each code decoded to a world xy: where the landmark sits on the map.
     pub fn landmark_positions(&self) -> Result<Vec<[f32; 2]>, AgentError> {
-        let k = self.config.codebook_size;
+        let k = self.k;
         let codes = tensor(self.codebook.clone(), (k, self.config.latent_dim))?;
         let decoded: Vec<f32> = self.decoder.forward_detached(&codes)?.flatten_all()?.to_vec1()?;
-        let [cx, cy] = self.config.norm_coef;
+        let [cx, cy] = self.norm;
         Ok(decoded.chunks(2).map(|p| [(f64::from(p[0]) * cx) as f32, (f64::from(p[1]) * cy) as f32]).collect())
     }
 
     /// One step: a gradient step on the encoder and decoder, then the codebook's EMA update and
     /// dead-code replacement.
     pub fn update(&mut self, batch: &TripletBatch, rng: &mut WaymarkRng) -> Result<Metrics, AgentError> {
-        let (n, k, dim) = (batch.size, self.config.codebook_size, self.config.latent_dim);
+        let (n, k, dim) = (batch.size, self.k, self.config.latent_dim);
         let all: Vec<f32> = [&batch.anchors, &batch.positives, &batch.negatives].into_iter().flatten().copied().collect();
         let encodings = self.encoder.forward(&tensor(all, (3 * n, 2))?)?;
         let anchors = encodings.narrow(0, 0, n)?;
@@ -340,14 +377,13 @@ impl Tokenizer {
     /// dead codes moved onto random batch encodings (cluster size reset to the threshold).
     /// Returns how many codes moved.
     fn ema_update(&mut self, counts: &[f32], sums: &[f32], encodings: &[f32], rng: &mut WaymarkRng) -> usize {
-        let (k, dim) = (self.config.codebook_size, self.config.latent_dim);
+        let (k, dim) = (self.k, self.config.latent_dim);
         let decay = self.config.codebook_decay as f32;
-        for c in 0..k {
-            self.cluster_size[c] = decay * self.cluster_size[c] + (1.0 - decay) * counts[c];
-            for d in 0..dim {
-                let i = c * dim + d;
-                self.embed_sum[i] = decay * self.embed_sum[i] + (1.0 - decay) * sums[i];
-            }
+        for (size, &count) in self.cluster_size.iter_mut().zip(counts) {
+            *size = decay * *size + (1.0 - decay) * count;
+        }
+        for (sum, &batch_sum) in self.embed_sum.iter_mut().zip(sums) {
+            *sum = decay * *sum + (1.0 - decay) * batch_sum;
         }
         let eps = 1e-5f32;
         let total: f32 = self.cluster_size.iter().sum();
@@ -376,7 +412,7 @@ impl Tokenizer {
 
     /// Every tensor of the tokenizer, for checkpoints.
     pub fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
-        let (k, dim) = (self.config.codebook_size, self.config.latent_dim);
+        let (k, dim) = (self.k, self.config.latent_dim);
         let mut tensors = vec![
             ("tokenizer.encoder".to_string(), self.encoder.params().as_tensor().clone()),
             ("tokenizer.decoder".to_string(), self.decoder.params().as_tensor().clone()),
@@ -392,7 +428,7 @@ impl Tokenizer {
     pub fn load_state(&mut self, tensors: &std::collections::HashMap<String, Tensor>) -> Result<(), AgentError> {
         let groups = [("tokenizer.encoder".to_string(), self.encoder.params().clone()), ("tokenizer.decoder".to_string(), self.decoder.params().clone())];
         crate::agent::load_groups(&groups, tensors)?;
-        let (k, dim) = (self.config.codebook_size, self.config.latent_dim);
+        let (k, dim) = (self.k, self.config.latent_dim);
         for (name, target, len) in [("tokenizer.codebook", &mut self.codebook, k * dim), ("tokenizer.cluster_size", &mut self.cluster_size, k), ("tokenizer.embed_sum", &mut self.embed_sum, k * dim)] {
             let t = tensors.get(name).ok_or_else(|| AgentError::Invalid(format!("checkpoint has no tensor {name}")))?;
             let values: Vec<f32> = t.flatten_all()?.to_vec1()?;
@@ -473,8 +509,8 @@ mod tests {
     fn corridor_tokens(contrastive_coef: f64) -> (f64, f64, f64) {
         let data = two_arm_corridor(8);
         let config = TokenizerConfig {
-            codebook_size: 8,
-            norm_coef: [45.0, 45.0],
+            codebook_size: Some(8),
+            norm_coef: Some([45.0, 45.0]),
             position_noise: 0.0,
             contrastive_coef,
             window: 20,
@@ -492,7 +528,7 @@ mod tests {
             tokenizer.update(&batch, &mut rng).unwrap();
         }
         let tokens = tokenizer.tokens(&xy).unwrap();
-        let (keep, spread) = token_consistency(&tokens, data.trajectories(), config.codebook_size);
+        let (keep, spread) = token_consistency(&tokens, data.trajectories(), tokenizer.codebook_size());
         let first = &tokens[..400];
         let (mut shared, mut pairs) = (0, 0);
         for i in 0..400 {
@@ -519,7 +555,7 @@ mod tests {
     #[test]
     fn dead_codes_move_onto_batch_encodings() {
         let data = two_arm_corridor(2);
-        let config = TokenizerConfig { codebook_size: 4, norm_coef: [45.0, 45.0], window: 20, batch_size: 256, ..TokenizerConfig::default() };
+        let config = TokenizerConfig { codebook_size: Some(4), norm_coef: Some([45.0, 45.0]), window: 20, batch_size: 256, ..TokenizerConfig::default() };
         let mut rng = rng_from_seed(1);
         let xy = data.observations().data().to_vec();
         let mut tokenizer = Tokenizer::new(config.clone(), &xy, &mut rng).unwrap();

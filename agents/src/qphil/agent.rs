@@ -1,0 +1,600 @@
+//! The QPHIL agent: tokenizer, planner and the two low-level policies composed behind the
+//! [`Agent`] interface (paper §3, Algorithm 1).
+//!
+//! Training runs in two phases. [`Agent::prepare`] fits what needs whole trajectories: the
+//! tokenizer (`tokenizer.epochs` passes), the cleaned (and, with `stitching`, augmented) token
+//! sequences, and the planner on them. The batch updates then train `pi_landmark` and
+//! `pi_goal` together, one gradient step per batch:
+//! - `pi_goal` is GCIVL on the batch's raw goals (the paper's GC-IQL, eq. `pigoal`);
+//! - `pi_landmark` is the same learner on landmark-relabelled transitions: each row's target
+//!   is the next different landmark of its trajectory w.p. `p_next_landmark` (0.8), else its
+//!   own landmark; reward `0` when the row's state is in the target landmark, `-1` otherwise.
+//!
+//! How a landmark conditions `pi_landmark` and its value: by its decoded position, the world xy
+//! the tokenizer's decoder gives its code. It names the landmark uniquely, means the same to
+//! every network, and is what the recordings draw. (The codebook vector would do as well for
+//! the networks; the paper does not say which it used.)
+//!
+//! Plans are sampled at the planner's temperature (0.9) whatever the action temperature, as in
+//! the paper; the evaluation's temperature 0 applies to the low-level policies.
+
+use std::collections::{BTreeMap, HashMap};
+use std::sync::Mutex;
+
+use candle_core::{Tensor, Var};
+use rand::seq::SliceRandom;
+use serde::{Deserialize, Serialize};
+use waymark_datasets::Dataset;
+use waymark_envs::rng::{rng_from_seed, WaymarkRng};
+
+use super::inference::{best_plan, Control, InferenceConfig, PlanEvent, PlanFollower};
+use super::planner::{Planner, PlannerConfig};
+use super::sequences::{clean, stitch, Token};
+use super::tokenizer::{token_consistency, Tokenizer, TokenizerConfig, TripletBatch, TripletSampler};
+use crate::agent::{gradient_step, group_tensors, load_groups, AgentEvent, BatchTensors, LandmarkMap, NamedConfig};
+use crate::ivl::{IvlInputs, IvlLearner, IvlSettings};
+use crate::nn::goal_value::IvlBatch;
+use crate::nn::{tensor, Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig};
+use crate::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
+
+/// `pi_landmark` and its value (paper's "Low subgoal policy" table).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LandmarkPolicyConfig {
+    /// `V(s, landmark)`: 512 x 3, GELU + LayerNorm, two members.
+    pub value: GoalValueConfig,
+    /// The policy: ReLU 256 x 2, mean-head init scale 0.01, log-std in [-5, 2].
+    pub actor: GaussianPolicyConfig,
+    /// Expectile tau (0.9).
+    pub expectile: f64,
+    /// AWR inverse temperature beta (3).
+    pub temperature: f64,
+    /// Discount gamma (0.995).
+    pub discount: f64,
+    /// Probability that a row's target is the next landmark rather than its own (0.8).
+    pub p_next_landmark: f64,
+}
+
+impl Default for LandmarkPolicyConfig {
+    fn default() -> LandmarkPolicyConfig {
+        LandmarkPolicyConfig {
+            value: GoalValueConfig::default(),
+            actor: GaussianPolicyConfig::default(),
+            expectile: 0.9,
+            temperature: 3.0,
+            discount: 0.995,
+            p_next_landmark: 0.8,
+        }
+    }
+}
+
+/// `pi_goal`: GC-IQL on raw goals; the discount is the sampler's. Defaults are the medium and
+/// large mazes' (gamma, beta, tau) = (0.99, 3, 0.9); the per-maze settings give ultra and
+/// extreme (0.995, 1, 0.7).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GoalPolicyConfig {
+    pub value: GoalValueConfig,
+    pub actor: GaussianPolicyConfig,
+    pub expectile: f64,
+    pub temperature: f64,
+}
+
+impl Default for GoalPolicyConfig {
+    fn default() -> GoalPolicyConfig {
+        GoalPolicyConfig { value: GoalValueConfig::default(), actor: GaussianPolicyConfig::default(), expectile: 0.9, temperature: 3.0 }
+    }
+}
+
+/// QPHIL's settings; defaults are the paper's medium-maze values, with stitching.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QphilConfig {
+    /// The name runs and tables show (`qphil`, `qphil-noaug`, ...).
+    pub name: String,
+    pub tokenizer: TokenizerConfig,
+    pub planner: PlannerConfig,
+    /// Token-level stitching of the planner's sequences ("w/ aug." in the paper's tables).
+    pub stitching: bool,
+    /// At most this many stitched sequences per cleaned one.
+    pub stitch_factor: f64,
+    pub landmark: LandmarkPolicyConfig,
+    pub goal: GoalPolicyConfig,
+    /// Batches for `pi_goal` (GCIVL's goal sampling); `pi_landmark` reuses their rows.
+    pub sampler: GoalSamplerConfig,
+    /// One Adam over both low-level learners (lr 3e-4).
+    pub optimizer: AdamConfig,
+    /// Polyak rate of both target values (0.005).
+    pub target_update_rate: f64,
+    pub inference: InferenceConfig,
+}
+
+impl Default for QphilConfig {
+    fn default() -> QphilConfig {
+        QphilConfig {
+            name: "qphil".into(),
+            tokenizer: TokenizerConfig::default(),
+            planner: PlannerConfig::default(),
+            stitching: true,
+            stitch_factor: 10.0,
+            landmark: LandmarkPolicyConfig::default(),
+            goal: GoalPolicyConfig::default(),
+            sampler: GoalSamplerConfig { actor_p_trajgoal: 0.7, actor_p_randomgoal: 0.3, ..GoalSamplerConfig::default() },
+            optimizer: AdamConfig::default(),
+            target_update_rate: 0.005,
+            inference: InferenceConfig::default(),
+        }
+    }
+}
+
+impl QphilConfig {
+    fn named(name: &str, edit: impl FnOnce(&mut QphilConfig)) -> QphilConfig {
+        let mut config = QphilConfig { name: name.into(), ..QphilConfig::default() };
+        edit(&mut config);
+        config
+    }
+}
+
+inventory::submit! {
+    NamedConfig { name: "qphil", summary: "QPHIL: landmark tokenizer, transformer planner, landmark and goal IQL policies, with stitching", make: || Box::new(QphilConfig::default()) }
+}
+inventory::submit! {
+    NamedConfig { name: "qphil-noaug", summary: "QPHIL without the stitching augmentation (\"w/o aug.\")", make: || Box::new(QphilConfig::named("qphil-noaug", |c| c.stitching = false)) }
+}
+inventory::submit! {
+    NamedConfig {
+        name: "qphil-noncontrastive",
+        summary: "QPHIL ablation: tokenizer without the contrastive loss, no stitching",
+        make: || Box::new(QphilConfig::named("qphil-noncontrastive", |c| { c.stitching = false; c.tokenizer.contrastive_coef = 0.0; })),
+    }
+}
+inventory::submit! {
+    NamedConfig { name: "qphil-markov", summary: "QPHIL ablation: the planner sees the current landmark only", make: || Box::new(QphilConfig::named("qphil-markov", |c| c.planner.markov = true)) }
+}
+
+#[typetag::serde(name = "qphil")]
+impl AgentConfig for QphilConfig {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn sampler(&self) -> GoalSamplerConfig {
+        self.sampler.clone()
+    }
+
+    fn apply_preset(&mut self, preset: &Preset) {
+        preset.set_sizes([&mut self.landmark.actor.hidden, &mut self.goal.actor.hidden], [&mut self.landmark.value.hidden, &mut self.goal.value.hidden]);
+    }
+
+    fn build(&self, ctx: &AgentContext) -> Result<Box<dyn Agent>, AgentError> {
+        Ok(Box::new(Qphil::new(self.clone(), ctx)?))
+    }
+
+    fn clone_box(&self) -> Box<dyn AgentConfig> {
+        Box::new(self.clone())
+    }
+}
+
+/// A QPHIL agent.
+pub struct Qphil {
+    config: QphilConfig,
+    tokenizer: Tokenizer,
+    planner: Planner,
+    landmark: IvlLearner,
+    goal: IvlLearner,
+    optimizer: Adam,
+    /// Tokenizer and planner are trained (or restored).
+    prepared: bool,
+    /// Decoded world xy of each landmark.
+    landmark_xy: Vec<[f32; 2]>,
+    /// Per training-dataset row: its landmark and the next different one of its trajectory.
+    row_landmarks: Vec<Token>,
+    next_landmarks: Vec<Token>,
+    updates: u64,
+    seed: u64,
+    /// Per evaluation slot; ordered, so plans draw from the RNG in slot order.
+    episodes: Mutex<BTreeMap<usize, PlanFollower>>,
+}
+
+/// A uniform number in [0, 1) from a counter (splitmix64), so the relabelling coins need no
+/// RNG state in checkpoints: a resumed run draws the same coins.
+fn coin(seed: u64, update: u64, row: usize) -> f64 {
+    let mut z = seed ^ update.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (row as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// For each row, the next landmark different from its own along its trajectory (its own when
+/// the trajectory never leaves it).
+pub fn next_landmarks(tokens: &[Token], trajectories: impl IntoIterator<Item = std::ops::Range<usize>>) -> Vec<Token> {
+    let mut next = tokens.to_vec();
+    for range in trajectories {
+        let mut upcoming: Option<Token> = None;
+        let end = range.end;
+        for i in range.rev() {
+            if i + 1 < end && tokens[i + 1] != tokens[i] {
+                upcoming = Some(tokens[i + 1]);
+            }
+            next[i] = upcoming.unwrap_or(tokens[i]);
+        }
+    }
+    next
+}
+
+fn xy_rows(data: &Dataset) -> Vec<f32> {
+    (0..data.rows()).flat_map(|i| data.observations().row(i)[..2].to_vec()).collect()
+}
+
+fn prefixed(prefix: &str, tensors: Vec<(String, Tensor)>) -> Vec<(String, Tensor)> {
+    tensors.into_iter().map(|(k, t)| (format!("{prefix}/{k}"), t)).collect()
+}
+
+fn unprefixed(prefix: &str, tensors: &HashMap<String, Tensor>) -> HashMap<String, Tensor> {
+    let p = format!("{prefix}/");
+    tensors.iter().filter_map(|(k, t)| k.strip_prefix(&p).map(|k| (k.to_string(), t.clone()))).collect()
+}
+
+impl Qphil {
+    pub fn new(config: QphilConfig, ctx: &AgentContext) -> Result<Qphil, AgentError> {
+        let mut config = config;
+        if let Some(maze) = &ctx.maze {
+            config.tokenizer.resolve_for_maze(maze.free_cells, maze.extent);
+        }
+        let (k, _) = config.tokenizer.resolved().map_err(AgentError::Invalid)?;
+        let mut rng = rng_from_seed(ctx.seed);
+        // Placeholder codes: `prepare` restarts the tokenizer from the data, `load_state` from a
+        // checkpoint.
+        let tokenizer = Tokenizer::new(config.tokenizer.clone(), &vec![0.0; 2 * k], &mut rng)?;
+        let planner = Planner::new(config.planner.clone(), k, &mut rng)?;
+        let landmark = IvlLearner::new(&config.landmark.value, &config.landmark.actor, (ctx.obs_dim, 2, ctx.action_dim), "landmark.", &mut rng)?;
+        let goal = IvlLearner::new(&config.goal.value, &config.goal.actor, (ctx.obs_dim, ctx.goal_dim, ctx.action_dim), "goal.", &mut rng)?;
+        let mut params = landmark.params();
+        params.extend(goal.params());
+        let optimizer = Adam::new(config.optimizer.clone(), params);
+        let landmark_xy = tokenizer.landmark_positions()?;
+        Ok(Qphil {
+            config,
+            tokenizer,
+            planner,
+            landmark,
+            goal,
+            optimizer,
+            prepared: false,
+            landmark_xy,
+            row_landmarks: Vec::new(),
+            next_landmarks: Vec::new(),
+            updates: 0,
+            seed: ctx.seed,
+            episodes: Mutex::new(BTreeMap::new()),
+        })
+    }
+
+    pub fn tokenizer(&self) -> &Tokenizer {
+        &self.tokenizer
+    }
+
+    pub fn planner(&self) -> &Planner {
+        &self.planner
+    }
+
+    /// Decoded world xy of every landmark.
+    pub fn landmark_positions(&self) -> &[[f32; 2]] {
+        &self.landmark_xy
+    }
+
+    /// Trains the tokenizer on `data`; returns metric rows every twentieth of the run.
+    fn fit_tokenizer(&mut self, data: &Dataset, xy: &[f32], rng: &mut WaymarkRng) -> Result<Vec<(String, Metrics)>, AgentError> {
+        let config = self.config.tokenizer.clone();
+        self.tokenizer = Tokenizer::new(config.clone(), xy, rng)?;
+        let sampler = TripletSampler::new(data, &config)?;
+        let steps = config.train_steps(data.rows()).max(1);
+        let mut batch = TripletBatch::default();
+        let mut rows = Vec::new();
+        for step in 0..steps {
+            sampler.sample(config.batch_size, rng, &mut batch);
+            let mut metrics = self.tokenizer.update(&batch, rng)?;
+            if (step + 1) % steps.div_ceil(20) == 0 || step + 1 == steps {
+                metrics.push(("tokenizer/step".into(), (step + 1) as f64));
+                rows.push(("tokenizer".to_string(), metrics));
+            }
+        }
+        Ok(rows)
+    }
+
+    /// Cleans (and stitches) the dataset's token sequences and trains the planner on them,
+    /// holding out `validation_fraction` of the sequences.
+    fn fit_planner(&mut self, data: &Dataset, rng: &mut WaymarkRng) -> Result<Vec<(String, Metrics)>, AgentError> {
+        let per_trajectory: Vec<&[Token]> = data.trajectories().map(|r| &self.row_landmarks[r]).collect();
+        let (mut sequences, mut stats) = clean(per_trajectory);
+        if sequences.is_empty() {
+            return Err(AgentError::Invalid("no trajectory visits two landmarks: the planner has nothing to learn (more data or more landmarks)".into()));
+        }
+        sequences.shuffle(rng);
+        let held_out = if sequences.len() >= 2 { ((sequences.len() as f64 * self.config.planner.validation_fraction).round() as usize).max(1) } else { 0 };
+        let validation: Vec<Vec<Token>> = sequences.drain(..held_out).collect();
+        if self.config.stitching {
+            let budget = (self.config.stitch_factor * sequences.len() as f64) as usize;
+            stitch(&mut sequences, budget, rng, &mut stats);
+        }
+        let (consistency, spread) = token_consistency(&self.row_landmarks, data.trajectories(), self.tokenizer.codebook_size());
+        let mut rows = vec![(
+            "sequences".to_string(),
+            vec![
+                ("sequences/trajectories".into(), stats.trajectories as f64),
+                ("sequences/unique".into(), stats.unique as f64),
+                ("sequences/duplicates".into(), stats.duplicates as f64),
+                ("sequences/too_short".into(), stats.too_short as f64),
+                ("sequences/stitched".into(), stats.stitched as f64),
+                ("sequences/stitch_crossings".into(), stats.stitch_crossings as f64),
+                ("sequences/mean_length".into(), stats.mean_length),
+                ("sequences/validation".into(), validation.len() as f64),
+                ("tokens/kept_per_step".into(), consistency),
+                ("tokens/size_spread".into(), spread),
+            ],
+        )];
+        let epochs = if self.config.stitching { self.config.planner.epochs_stitched } else { self.config.planner.epochs };
+        for epoch in 0..epochs {
+            let mut metrics = self.planner.train_epoch(&sequences, rng)?;
+            if (epoch + 1) % epochs.div_ceil(20).max(1) == 0 || epoch + 1 == epochs {
+                if !validation.is_empty() {
+                    let examples: Vec<_> = validation.iter().map(|s| self.planner.example(s, rng)).collect();
+                    metrics.extend(self.planner.validate(&examples)?.into_iter().map(|(k, v)| (format!("{k}_val"), v)));
+                }
+                metrics.push(("planner/epoch".into(), (epoch + 1) as f64));
+                rows.push(("planner".to_string(), metrics));
+            }
+        }
+        Ok(rows)
+    }
+
+    /// The relabelled landmark transitions of `batch`: goal xy, rewards, masks.
+    fn landmark_targets(&self, batch: &GoalBatch) -> Result<(Tensor, Tensor, Tensor), AgentError> {
+        let mut goals = Vec::with_capacity(2 * batch.size);
+        let (mut rewards, mut masks) = (Vec::with_capacity(batch.size), Vec::with_capacity(batch.size));
+        for (k, &row) in batch.rows.iter().enumerate() {
+            let row = row as usize;
+            let own = *self.row_landmarks.get(row).ok_or_else(|| AgentError::Invalid(format!("batch row {row} is not a row of the prepared dataset")))?;
+            let target = if coin(self.seed, self.updates, k) < self.config.landmark.p_next_landmark { self.next_landmarks[row] } else { own };
+            goals.extend_from_slice(&self.landmark_xy[target as usize]);
+            let success = f32::from(u8::from(own == target));
+            rewards.push(success - 1.0);
+            masks.push(1.0 - success);
+        }
+        Ok((tensor(goals, (batch.size, 2))?, tensor(rewards, batch.size)?, tensor(masks, batch.size)?))
+    }
+
+    fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
+        if !self.prepared || self.row_landmarks.is_empty() {
+            return Err(AgentError::Invalid("QPHIL's tokenizer and planner are not prepared: call prepare on the training data first".into()));
+        }
+        let t = BatchTensors::new(batch)?;
+        let goal_settings = IvlSettings { discount: self.config.sampler.discount, expectile: self.config.goal.expectile, temperature: self.config.goal.temperature };
+        let (goal_loss, mut metrics) = self.goal.loss(&IvlInputs { value: t.ivl(), actions: &t.actions, actor_goals: &t.actor_goals }, goal_settings)?;
+        let (landmark_goals, rewards, masks) = self.landmark_targets(batch)?;
+        let value = IvlBatch { observations: &t.observations, next_observations: &t.next_observations, goals: &landmark_goals, rewards: &rewards, masks: &masks };
+        let c = &self.config.landmark;
+        let landmark_settings = IvlSettings { discount: c.discount, expectile: c.expectile, temperature: c.temperature };
+        let (landmark_loss, landmark_metrics) = self.landmark.loss(&IvlInputs { value, actions: &t.actions, actor_goals: &landmark_goals }, landmark_settings)?;
+        metrics.extend(landmark_metrics);
+        Ok(((goal_loss + landmark_loss)?, metrics))
+    }
+
+    /// Landmarks of observation rows (`obs_dim` wide).
+    fn landmarks_of(&self, rows: &[f32], width: usize) -> Result<Vec<Token>, AgentError> {
+        let xy: Vec<f32> = rows.chunks(width).flat_map(|r| r[..2].to_vec()).collect();
+        self.tokenizer.tokens(&xy)
+    }
+
+    /// Plans for the followers that need one (best of `plan_samples`).
+    fn plan_for(&self, followers: &mut [&mut PlanFollower], rng: &mut WaymarkRng) -> Result<(), AgentError> {
+        let n = self.config.inference.plan_samples.max(1);
+        let goals: Vec<Token> = followers.iter().flat_map(|f| std::iter::repeat_n(f.goal(), n)).collect();
+        let histories: Vec<Vec<Token>> = followers.iter().flat_map(|f| std::iter::repeat_n(f.history().to_vec(), n)).collect();
+        if goals.is_empty() {
+            return Ok(());
+        }
+        let mut plans = self.planner.plan(&goals, &histories, self.config.planner.temperature, rng)?.into_iter();
+        for f in followers.iter_mut() {
+            let samples: Vec<Vec<Token>> = plans.by_ref().take(n).collect();
+            f.set_plan(best_plan(samples, f.goal()));
+        }
+        Ok(())
+    }
+
+    /// Actions for rows under the given controls: `pi_landmark` rows and `pi_goal` rows in one
+    /// batch each.
+    fn act_under(&self, controls: &[Control], observations: &[f32], goals: &[f32], temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        let rows = controls.len();
+        let (obs_dim, goal_dim) = (observations.len() / rows, goals.len() / rows);
+        let mut out: Vec<Option<Vec<f32>>> = vec![None; rows];
+        let (mut lm_rows, mut lm_obs, mut lm_goals) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut g_rows, mut g_obs, mut g_goals) = (Vec::new(), Vec::new(), Vec::new());
+        for (i, control) in controls.iter().enumerate() {
+            let obs = &observations[i * obs_dim..(i + 1) * obs_dim];
+            match control {
+                Control::Landmark(t) => {
+                    lm_rows.push(i);
+                    lm_obs.extend_from_slice(obs);
+                    lm_goals.extend_from_slice(&self.landmark_xy[*t as usize]);
+                }
+                Control::Goal => {
+                    g_rows.push(i);
+                    g_obs.extend_from_slice(obs);
+                    g_goals.extend_from_slice(&goals[i * goal_dim..(i + 1) * goal_dim]);
+                }
+            }
+        }
+        if !lm_rows.is_empty() {
+            for (i, a) in lm_rows.iter().zip(self.landmark.act(&lm_obs, &lm_goals, lm_rows.len(), temperature, rng)?) {
+                out[*i] = Some(a);
+            }
+        }
+        if !g_rows.is_empty() {
+            for (i, a) in g_rows.iter().zip(self.goal.act(&g_obs, &g_goals, g_rows.len(), temperature, rng)?) {
+                out[*i] = Some(a);
+            }
+        }
+        Ok(out.into_iter().map(|a| a.expect("every row has a control")).collect())
+    }
+
+    fn checkpoint_groups(&self) -> Vec<(String, Var)> {
+        let mut groups = self.landmark.checkpoint_groups();
+        groups.extend(self.goal.checkpoint_groups());
+        groups
+    }
+}
+
+impl Agent for Qphil {
+    fn prepare(&mut self, data: &Dataset, seed: u64) -> Result<Vec<(String, Metrics)>, AgentError> {
+        let xy = xy_rows(data);
+        let mut rng = rng_from_seed(seed);
+        let mut rows = Vec::new();
+        if !self.prepared {
+            rows.extend(self.fit_tokenizer(data, &xy, &mut rng)?);
+        }
+        self.row_landmarks = self.tokenizer.tokens(&xy)?;
+        self.next_landmarks = next_landmarks(&self.row_landmarks, data.trajectories());
+        self.landmark_xy = self.tokenizer.landmark_positions()?;
+        if !self.prepared {
+            rows.extend(self.fit_planner(data, &mut rng)?);
+            self.prepared = true;
+        }
+        Ok(rows)
+    }
+
+    fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
+        let (loss, mut metrics) = self.loss(batch)?;
+        self.landmark.value.update_targets(self.config.target_update_rate)?;
+        self.goal.value.update_targets(self.config.target_update_rate)?;
+        metrics.extend(gradient_step(&mut self.optimizer, &loss)?);
+        self.updates += 1;
+        Ok(metrics)
+    }
+
+    fn validate(&self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
+        Ok(self.loss(batch)?.1)
+    }
+
+    /// Without episode state: plan from each row's own landmark and act toward the plan's
+    /// first landmark (or the goal).
+    fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        let starts = self.landmarks_of(observations, observations.len() / rows)?;
+        let ends = self.landmarks_of(goals, goals.len() / rows)?;
+        let mut followers: Vec<PlanFollower> = starts.iter().zip(&ends).map(|(&s, &g)| PlanFollower::new(s, g, self.config.inference.replan)).collect();
+        self.plan_for(&mut followers.iter_mut().collect::<Vec<_>>(), rng)?;
+        let controls: Vec<Control> = followers.iter().map(PlanFollower::control).collect();
+        self.act_under(&controls, observations, goals, temperature, rng)
+    }
+
+    fn start_episode(&self, slot: usize) {
+        self.episodes.lock().expect("episode lock").remove(&slot);
+    }
+
+    fn act_episodes(&self, slots: &[usize], observations: &[f32], goals: &[f32], temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        let rows = slots.len();
+        let current = self.landmarks_of(observations, observations.len() / rows)?;
+        let mut episodes = self.episodes.lock().expect("episode lock");
+        let goal_dim = goals.len() / rows;
+        for (k, &slot) in slots.iter().enumerate() {
+            match episodes.entry(slot) {
+                std::collections::btree_map::Entry::Occupied(mut follower) => follower.get_mut().observe(current[k]),
+                std::collections::btree_map::Entry::Vacant(entry) => {
+                    let goal = self.landmarks_of(&goals[k * goal_dim..(k + 1) * goal_dim], goal_dim)?[0];
+                    entry.insert(PlanFollower::new(current[k], goal, self.config.inference.replan));
+                }
+            }
+        }
+        let mut waiting: Vec<&mut PlanFollower> = episodes.iter_mut().filter(|(slot, f)| slots.contains(slot) && f.needs_plan()).map(|(_, f)| f).collect();
+        self.plan_for(&mut waiting, rng)?;
+        let controls: Vec<Control> = slots.iter().map(|s| episodes[s].control()).collect();
+        drop(episodes);
+        self.act_under(&controls, observations, goals, temperature, rng)
+    }
+
+    fn episode_subgoals(&self, slots: &[usize], _observations: &[f32], goals: &[f32]) -> Result<Option<Vec<[f32; 2]>>, AgentError> {
+        let episodes = self.episodes.lock().expect("episode lock");
+        let width = goals.len() / slots.len().max(1);
+        Ok(Some(
+            slots
+                .iter()
+                .enumerate()
+                .map(|(k, slot)| match episodes.get(slot).map(PlanFollower::control) {
+                    Some(Control::Landmark(t)) => self.landmark_xy[t as usize],
+                    _ => [goals[k * width], goals[k * width + 1]],
+                })
+                .collect(),
+        ))
+    }
+
+    fn episode_events(&self, slot: usize) -> Vec<AgentEvent> {
+        let episodes = self.episodes.lock().expect("episode lock");
+        let Some(follower) = episodes.get(&slot) else { return Vec::new() };
+        let at = |t: &Token| self.landmark_xy[*t as usize];
+        follower
+            .events()
+            .iter()
+            .map(|e| match e {
+                PlanEvent::Planned { step, plan } => AgentEvent { step: *step, kind: "plan", label: format!("plan {plan:?}"), points: plan.iter().map(at).collect() },
+                PlanEvent::Reached { step, landmark } => AgentEvent { step: *step, kind: "reached", label: format!("reached landmark {landmark}"), points: vec![at(landmark)] },
+                PlanEvent::LeftPlan { step, landmark } => AgentEvent { step: *step, kind: "left_plan", label: format!("entered unplanned landmark {landmark}"), points: vec![at(landmark)] },
+                PlanEvent::SwitchedToGoal { step } => AgentEvent { step: *step, kind: "pi_goal", label: "plan consumed: pi_goal".into(), points: Vec::new() },
+            })
+            .collect()
+    }
+
+    fn landmark_map(&self, xy: &[f32]) -> Result<Option<LandmarkMap>, AgentError> {
+        Ok(Some((self.tokenizer.tokens(xy)?, self.landmark_xy.clone())))
+    }
+
+    fn value(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<f32>>, AgentError> {
+        Ok(Some(self.goal.values(observations, goals, rows)?))
+    }
+
+    fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
+        let mut tensors = group_tensors(&self.checkpoint_groups());
+        tensors.extend(self.optimizer.state()?);
+        tensors.extend(prefixed("qphil.tokenizer", self.tokenizer.state()?));
+        tensors.extend(prefixed("qphil.planner", self.planner.state()?));
+        let (hi, lo) = ((self.updates >> 24) as f32, (self.updates & 0xff_ffff) as f32);
+        tensors.push(("qphil.updates".into(), tensor(vec![hi, lo], 2)?));
+        tensors.push(("qphil.prepared".into(), tensor(vec![f32::from(u8::from(self.prepared))], 1)?));
+        Ok(tensors)
+    }
+
+    fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
+        load_groups(&self.checkpoint_groups(), tensors)?;
+        self.optimizer.load_state(tensors)?;
+        self.tokenizer.load_state(&unprefixed("qphil.tokenizer", tensors))?;
+        self.planner.load_state(&unprefixed("qphil.planner", tensors))?;
+        let get = |k: &str| -> Result<Vec<f32>, AgentError> {
+            Ok(tensors.get(k).ok_or_else(|| AgentError::Invalid(format!("checkpoint has no tensor {k}")))?.flatten_all()?.to_vec1()?)
+        };
+        let updates = get("qphil.updates")?;
+        self.updates = ((updates[0] as u64) << 24) | updates[1] as u64;
+        self.prepared = get("qphil.prepared")?.first() == Some(&1.0);
+        self.landmark_xy = self.tokenizer.landmark_positions()?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn next_landmarks_look_ahead_within_each_trajectory() {
+        let tokens = [1, 1, 2, 2, 3, 5, 5, 6];
+        assert_eq!(next_landmarks(&tokens, [0..5, 5..8]), vec![2, 2, 3, 3, 3, 6, 6, 6]);
+    }
+
+    #[test]
+    fn relabelling_coins_are_uniform_and_reproducible() {
+        let draws: Vec<f64> = (0..10_000).map(|k| coin(7, 3, k)).collect();
+        let below = draws.iter().filter(|&&u| u < 0.8).count() as f64 / draws.len() as f64;
+        assert!((below - 0.8).abs() < 0.02, "{below}");
+        assert_eq!(coin(7, 3, 5), draws[5]);
+        assert_ne!(coin(7, 4, 5), draws[5]);
+    }
+}

@@ -1,0 +1,228 @@
+//! QPHIL's inference state machine (paper Algorithm 1 and the replanning appendix), apart from
+//! the networks: it reads the landmark of each visited state and says which policy acts and
+//! toward what, and when a (new) plan is needed.
+//!
+//! - At the start, the history is `[phi(s_0)]` and a plan is requested.
+//! - While the plan is not empty, `pi_landmark` heads for its first landmark; when the agent's
+//!   landmark equals it, the landmark moves from the plan to the history.
+//! - With the plan consumed, `pi_goal` heads for the goal itself.
+//! - [`Replan::OnUnplannedLandmark`] (appendix "replanning"): entering a landmark that is
+//!   neither the current one nor the planned next one appends it to the history and requests a
+//!   new plan from there.
+
+use serde::{Deserialize, Serialize};
+
+use super::sequences::Token;
+
+/// When to plan again after the first plan.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Replan {
+    /// Open loop: one plan per episode (Algorithm 1).
+    Never,
+    /// Plan again whenever the agent enters a landmark the plan did not lead to.
+    OnUnplannedLandmark,
+}
+
+/// Inference settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InferenceConfig {
+    pub replan: Replan,
+    /// Plans sampled per planning event; the shortest one that ends at the goal's landmark is
+    /// followed (the shortest of all when none does). 1 is Algorithm 1.
+    pub plan_samples: usize,
+}
+
+impl Default for InferenceConfig {
+    fn default() -> InferenceConfig {
+        InferenceConfig { replan: Replan::Never, plan_samples: 1 }
+    }
+}
+
+/// Which low-level policy acts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Control {
+    /// `pi_landmark` toward this landmark.
+    Landmark(Token),
+    /// `pi_goal` toward the episode's goal.
+    Goal,
+}
+
+/// Something that happened in an episode, for recordings.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum PlanEvent {
+    /// A plan (first or re-plan) from the history's last landmark.
+    Planned { step: usize, plan: Vec<Token> },
+    /// The plan's next landmark was reached.
+    Reached { step: usize, landmark: Token },
+    /// A landmark off the plan was entered (replanning follows when enabled).
+    LeftPlan { step: usize, landmark: Token },
+    /// The plan is consumed: `pi_goal` takes over.
+    SwitchedToGoal { step: usize },
+}
+
+/// One episode's plan state.
+#[derive(Clone, Debug)]
+pub struct PlanFollower {
+    goal: Token,
+    history: Vec<Token>,
+    plan: std::collections::VecDeque<Token>,
+    replan: Replan,
+    needs_plan: bool,
+    on_goal: bool,
+    step: usize,
+    events: Vec<PlanEvent>,
+}
+
+impl PlanFollower {
+    /// A new episode starting in landmark `start` with its goal in landmark `goal`.
+    pub fn new(start: Token, goal: Token, replan: Replan) -> PlanFollower {
+        PlanFollower { goal, history: vec![start], plan: Default::default(), replan, needs_plan: true, on_goal: false, step: 0, events: Vec::new() }
+    }
+
+    pub fn goal(&self) -> Token {
+        self.goal
+    }
+
+    /// The landmarks visited so far, as the planner reads them.
+    pub fn history(&self) -> &[Token] {
+        &self.history
+    }
+
+    /// Whether [`PlanFollower::set_plan`] must be called before [`PlanFollower::control`].
+    pub fn needs_plan(&self) -> bool {
+        self.needs_plan
+    }
+
+    pub fn events(&self) -> &[PlanEvent] {
+        &self.events
+    }
+
+    /// Installs a plan (the landmarks after the history's last one).
+    pub fn set_plan(&mut self, plan: Vec<Token>) {
+        self.events.push(PlanEvent::Planned { step: self.step, plan: plan.clone() });
+        self.plan = plan.into();
+        self.needs_plan = false;
+        self.pop_reached();
+    }
+
+    /// The landmark of the state the agent is in now (call once per step, before acting).
+    pub fn observe(&mut self, landmark: Token) {
+        if self.step > 0 && !self.on_goal {
+            if self.plan.front() == Some(&landmark) {
+                self.events.push(PlanEvent::Reached { step: self.step, landmark });
+                self.history.push(landmark);
+                self.plan.pop_front();
+            } else if self.history.last() != Some(&landmark) {
+                self.events.push(PlanEvent::LeftPlan { step: self.step, landmark });
+                if self.replan == Replan::OnUnplannedLandmark {
+                    self.history.push(landmark);
+                    self.plan.clear();
+                    self.needs_plan = true;
+                }
+            }
+        }
+        self.step += 1;
+        self.pop_reached();
+    }
+
+    /// Leading plan entries equal to the current landmark are already reached; an empty plan
+    /// hands over to `pi_goal` (for good: the goal policy then finishes the episode).
+    fn pop_reached(&mut self) {
+        while !self.plan.is_empty() && self.plan.front() == self.history.last() {
+            self.plan.pop_front();
+        }
+        if !self.needs_plan && self.plan.is_empty() && !self.on_goal {
+            self.on_goal = true;
+            self.events.push(PlanEvent::SwitchedToGoal { step: self.step.saturating_sub(1) });
+        }
+    }
+
+    /// Who acts now.
+    pub fn control(&self) -> Control {
+        match self.plan.front() {
+            Some(&landmark) if !self.on_goal => Control::Landmark(landmark),
+            _ => Control::Goal,
+        }
+    }
+
+    /// The remaining plan.
+    pub fn plan(&self) -> impl Iterator<Item = Token> + '_ {
+        self.plan.iter().copied()
+    }
+}
+
+/// Of several sampled plans, the shortest that ends at `goal` (the shortest of all when none
+/// does).
+pub fn best_plan(plans: Vec<Vec<Token>>, goal: Token) -> Vec<Token> {
+    let reaching = plans.iter().filter(|p| p.last() == Some(&goal)).min_by_key(|p| p.len()).cloned();
+    reaching.or_else(|| plans.into_iter().min_by_key(Vec::len)).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Feeds one landmark per step and records who acted.
+    fn run(follower: &mut PlanFollower, stream: &[Token]) -> Vec<Control> {
+        stream
+            .iter()
+            .map(|&t| {
+                follower.observe(t);
+                if follower.needs_plan() {
+                    follower.set_plan(vec![9, 9]);
+                }
+                follower.control()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn open_loop_follows_the_plan_then_hands_over_to_the_goal_policy() {
+        let mut f = PlanFollower::new(1, 4, Replan::Never);
+        assert!(f.needs_plan());
+        f.set_plan(vec![2, 3, 4]);
+        let controls = run(&mut f, &[1, 1, 2, 2, 7, 3, 4, 4, 5]);
+        use Control::*;
+        assert_eq!(controls, vec![Landmark(2), Landmark(2), Landmark(3), Landmark(3), Landmark(3), Landmark(4), Goal, Goal, Goal]);
+        assert_eq!(f.history(), &[1, 2, 3, 4]);
+        // Straying into 7 is noted but, open loop, changes nothing.
+        assert!(f.events().contains(&PlanEvent::LeftPlan { step: 4, landmark: 7 }));
+        assert!(f.events().contains(&PlanEvent::SwitchedToGoal { step: 6 }));
+    }
+
+    #[test]
+    fn replanning_starts_from_the_unplanned_landmark() {
+        let mut f = PlanFollower::new(1, 4, Replan::OnUnplannedLandmark);
+        f.set_plan(vec![2, 3, 4]);
+        f.observe(1);
+        f.observe(2);
+        assert_eq!(f.control(), Control::Landmark(3));
+        f.observe(6);
+        assert!(f.needs_plan());
+        assert_eq!(f.history(), &[1, 2, 6]);
+        f.set_plan(vec![3, 4]);
+        assert_eq!(f.control(), Control::Landmark(3));
+        assert_eq!(f.events().iter().filter(|e| matches!(e, PlanEvent::Planned { .. })).count(), 2);
+    }
+
+    #[test]
+    fn an_empty_plan_or_a_start_in_the_goal_landmark_uses_the_goal_policy() {
+        let mut f = PlanFollower::new(4, 4, Replan::Never);
+        f.set_plan(vec![]);
+        f.observe(4);
+        assert_eq!(f.control(), Control::Goal);
+        // A plan whose first entries are the current landmark skips them.
+        let mut f = PlanFollower::new(1, 3, Replan::Never);
+        f.set_plan(vec![1, 2, 3]);
+        assert_eq!(f.control(), Control::Landmark(2));
+    }
+
+    #[test]
+    fn best_of_n_prefers_the_shortest_plan_that_reaches_the_goal() {
+        assert_eq!(best_plan(vec![vec![2, 3, 5, 4], vec![2, 4], vec![2]], 4), vec![2, 4]);
+        assert_eq!(best_plan(vec![vec![2, 3, 5], vec![2, 6]], 4), vec![2, 6]);
+        assert_eq!(best_plan(vec![], 4), Vec::<Token>::new());
+    }
+}
