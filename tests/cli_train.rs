@@ -244,6 +244,12 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     assert!(stage("prepare/sequences", "sequences/stitched")[0] > 0.0);
     // Both low-level learners train in the batch updates.
     assert!(!stage("train", "landmark/value/loss").is_empty() && !stage("train", "goal/actor/loss").is_empty());
+    // Training again resumes from the last checkpoint: the fitted tokenizer and planner are
+    // restored, not fitted again.
+    let again = json(&waymark(&tmp.0, &["--maze-file", maze, "train", "qphil", "--env", "pointmaze-u-v0", "--dataset", data, "--preset", preset.to_str().unwrap(), "--out", run_s, "--json"]));
+    assert_eq!(again["resumed_from"], 3000);
+    let rows_after = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap().lines().filter(|l| l.contains("prepare/")).count();
+    assert_eq!(rows_after, rows.iter().filter(|r| r["split"].as_str().unwrap().starts_with("prepare/")).count());
 
     // Measured: 5/20 goals (random actions: 0/20), final distance 5.1 m from 8.8 m.
     let record = run.join("eval.rrd");

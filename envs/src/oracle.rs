@@ -165,7 +165,9 @@ impl GaitParams {
         GaitParams { phase_lead: 1.5, hip_amplitude: 0.9, foot_lift: 0.35, stance_ankle: 1.15, kp: 2.0, kd: 0.15, yaw_gain: 1.0 };
 
     /// Per-episode parameters, each field uniform between [`GaitParams::RANDOM_LOW`] and
-    /// [`GaitParams::RANDOM_HIGH`], so a dataset is not one fixed stride.
+    /// [`GaitParams::RANDOM_HIGH`]: how robust the oracle is to its gait (`waymark rollout
+    /// --random-gait`). Collector versions 2-4 drew one per episode; GCBC cloned that data no
+    /// better than the single default gait of version 5 (`docs/results/gcbc.md`).
     pub fn randomized(rng: &mut WaymarkRng) -> GaitParams {
         let (low, high) = (GaitParams::RANDOM_LOW, GaitParams::RANDOM_HIGH);
         let mut draw = |field: fn(&GaitParams) -> f64| uniform(rng, field(&low), field(&high));

@@ -13,8 +13,10 @@ pub fn run_agents(name: Option<String>) -> Result<()> {
         Some(name) => println!("{}", serde_json::to_string_pretty(&default_config(&name)?)?),
         None => {
             // Every agent crate linked into this binary registers its named configurations.
-            for config in named_configs() {
-                println!("{:<12} {}", config.name, config.summary);
+            let configs = named_configs();
+            let width = configs.iter().map(|c| c.name.len()).max().unwrap_or(0);
+            for config in configs {
+                println!("{:<width$} {}", config.name, config.summary);
             }
             println!("(`waymark agents NAME` prints its default config; pass an edited copy as `waymark train FILE.json`)");
         }

@@ -35,8 +35,8 @@ pub struct RolloutArgs {
     /// Std of the Gaussian noise added to the oracle's actions before clipping (D4RL: 0.2).
     #[arg(long, default_value_t = 0.2)]
     pub noise: f64,
-    /// The oracle's ant gait: the default parameters, or parameters drawn per episode from
-    /// `GaitParams::randomized` (what dataset collection does).
+    /// The oracle's ant gait: the default parameters (what dataset collection uses), or
+    /// parameters drawn per episode from `GaitParams::randomized` (how robust the gait is).
     #[arg(long)]
     pub random_gait: bool,
     /// Seed of the whole rollout; episode k derives its own seeds from it.

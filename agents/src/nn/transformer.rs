@@ -2,8 +2,8 @@
 //! `torch.nn.Transformer` builds it: post-norm layers, ReLU feed-forward, dropout on every
 //! residual branch), composed of candle tensor ops.
 //!
-//! All parameters live in one flat [`Var`] that each weight is a view of, so the optimiser sees
-//! one group. LayerNorm is written out in tensor ops: candle-nn's `LayerNorm::forward` has no
+//! Each weight is its own [`Var`] (views of one flat `Var` would make every backward pass add a
+//! zero-padded copy of the whole parameter vector per weight: that was most of a step). LayerNorm is written out in tensor ops: candle-nn's `LayerNorm::forward` has no
 //! backward pass, so the layers under it would silently learn nothing (see
 //! `notes/rust-crates-and-speed.md`). Weights are drawn from waymark's seeded RNG
 //! (variance-scaling, fan_avg, uniform; torch uses Xavier-uniform for attention projections,
@@ -47,10 +47,10 @@ impl Default for TransformerConfig {
     }
 }
 
-/// Where one weight sits in the flat parameter vector.
+/// One weight: its index in the parameter list and its shape.
 #[derive(Clone, Copy, Debug)]
 struct Slot {
-    offset: usize,
+    index: usize,
     rows: usize,
     cols: usize,
 }
@@ -101,16 +101,18 @@ struct DecoderLayer {
 
 /// Lays out parameters and draws their initial values.
 struct Builder<'a> {
-    values: Vec<f32>,
+    values: Vec<Vec<f32>>,
+    shapes: Vec<(usize, usize)>,
     rng: &'a mut WaymarkRng,
 }
 
 impl Builder<'_> {
     fn slot(&mut self, rows: usize, cols: usize, fill: impl FnOnce(&mut [f32], &mut WaymarkRng)) -> Slot {
-        let offset = self.values.len();
-        self.values.resize(offset + rows * cols, 0.0);
-        fill(&mut self.values[offset..], self.rng);
-        Slot { offset, rows, cols }
+        let mut values = vec![0.0; rows * cols];
+        fill(&mut values, self.rng);
+        self.values.push(values);
+        self.shapes.push((rows, cols));
+        Slot { index: self.values.len() - 1, rows, cols }
     }
 
     fn linear(&mut self, fan_in: usize, fan_out: usize) -> Linear {
@@ -138,7 +140,7 @@ impl Builder<'_> {
 pub struct Transformer {
     config: TransformerConfig,
     vocab: usize,
-    params: Var,
+    params: Vec<Var>,
     embedding: Slot,
     encoder: Vec<EncoderLayer>,
     decoder: Vec<DecoderLayer>,
@@ -158,7 +160,7 @@ impl Transformer {
         if d == 0 || config.heads == 0 || !d.is_multiple_of(config.heads) {
             return Err(NnError::Shape(format!("d_model {d} must be a positive multiple of heads {}", config.heads)));
         }
-        let mut b = Builder { values: Vec::new(), rng };
+        let mut b = Builder { values: Vec::new(), shapes: Vec::new(), rng };
         // torch's nn.Embedding draws N(0, 1); the embeddings are scaled by sqrt(d) in forward.
         let embedding = b.slot(vocab, d, |w, rng| init::variance_scaling_uniform(w, d, d, 1.0, rng));
         let encoder = (0..config.encoder_layers)
@@ -175,8 +177,12 @@ impl Transformer {
             })
             .collect();
         let output = b.linear(d, vocab);
-        let n = b.values.len();
-        let params = Var::from_tensor(&Tensor::from_vec(b.values, n, &Device::Cpu)?)?;
+        let params = b
+            .values
+            .into_iter()
+            .zip(b.shapes)
+            .map(|(values, shape)| Var::from_tensor(&Tensor::from_vec(values, shape, &Device::Cpu)?))
+            .collect::<candle_core::Result<Vec<Var>>>()?;
         let positions = sinusoids(config.max_len, d)?;
         Ok(Transformer { config, vocab, params, embedding, encoder, decoder, output, positions })
     }
@@ -189,13 +195,14 @@ impl Transformer {
         self.vocab
     }
 
-    /// The flat parameter vector (for the optimiser and checkpoints).
-    pub fn params(&self) -> &Var {
-        &self.params
+    /// Every weight, named `{prefix}.{index}` (for the optimiser and checkpoints).
+    pub fn params(&self, prefix: &str) -> Vec<(String, Var)> {
+        self.params.iter().enumerate().map(|(i, v)| (format!("{prefix}.{i}"), v.clone())).collect()
     }
 
     fn weight(&self, s: Slot) -> Result<Tensor, NnError> {
-        Ok(self.params.as_tensor().narrow(0, s.offset, s.rows * s.cols)?.reshape((s.rows, s.cols))?)
+        debug_assert_eq!(self.params[s.index].dims(), [s.rows, s.cols]);
+        Ok(self.params[s.index].as_tensor().clone())
     }
 
     /// `x W + b` for `x` of shape `(batch, len, in)`.
@@ -407,12 +414,9 @@ mod tests {
         let logits = t.forward(&[vec![5, 1], vec![4, 0]], &[vec![1, 2, 3], vec![2, 3]], &mut Mode::Train(&mut rng_from_seed(1))).unwrap();
         let loss = cross_entropy(&logits, &[vec![Some(2), Some(3), Some(0)], vec![Some(3), Some(1), None]]).unwrap();
         let grads = loss.backward().unwrap();
-        let g: Vec<f32> = grads.get(t.params()).unwrap().to_vec1().unwrap();
-        // Every slot of the layout gets some gradient (embedding rows of unused tokens aside).
-        let slots = [&t.encoder[0].norm1.gamma, &t.encoder[0].attention.query.weight, &t.decoder[0].cross_attention.value.weight, &t.decoder[0].norm3.beta, &t.output.bias];
-        for s in slots {
-            let part = &g[s.offset..s.offset + s.rows * s.cols];
-            assert!(part.iter().any(|v| v.abs() > 0.0), "slot at {} got no gradient", s.offset);
+        for (name, var) in t.params("p") {
+            let g: Vec<f32> = grads.get(&var).unwrap_or_else(|| panic!("{name} got no gradient")).flatten_all().unwrap().to_vec1().unwrap();
+            assert!(g.iter().any(|v| v.abs() > 0.0), "{name} got a zero gradient");
         }
     }
 }

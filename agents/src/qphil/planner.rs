@@ -98,7 +98,7 @@ impl Planner {
     /// A planner over `landmarks` tokens (the vocabulary adds the end-of-plan token).
     pub fn new(config: PlannerConfig, landmarks: usize, rng: &mut WaymarkRng) -> Result<Planner, AgentError> {
         let transformer = Transformer::new(config.transformer.clone(), landmarks + 1, rng)?;
-        let optimizer = Adam::new(config.optimizer.clone(), vec![("planner".into(), transformer.params().clone())]);
+        let optimizer = Adam::new(config.optimizer.clone(), transformer.params("planner"));
         Ok(Planner { config, landmarks, transformer, optimizer })
     }
 
@@ -133,7 +133,9 @@ impl Planner {
     pub fn update(&mut self, examples: &[PlanExample], rng: &mut WaymarkRng) -> Result<Metrics, AgentError> {
         let (loss, accuracy) = plan_loss(self, examples, &mut Mode::Train(rng))?;
         let mut metrics = vec![("planner/loss".to_string(), f64::from(loss.to_scalar::<f32>()?)), ("planner/accuracy".to_string(), accuracy)];
-        metrics.extend(gradient_step(&mut self.optimizer, &loss)?);
+        // One norm over all the weights, not one per weight.
+        let norms = gradient_step(&mut self.optimizer, &loss)?;
+        metrics.push(("planner/grad_norm".to_string(), norms.iter().map(|(_, n)| n * n).sum::<f64>().sqrt()));
         Ok(metrics)
     }
 
@@ -207,13 +209,13 @@ impl Planner {
 
     /// Every tensor of the planner, for checkpoints.
     pub fn state(&self) -> Result<Vec<(String, candle_core::Tensor)>, AgentError> {
-        let mut tensors = vec![("planner".to_string(), self.transformer.params().as_tensor().clone())];
+        let mut tensors = crate::agent::group_tensors(&self.transformer.params("planner"));
         tensors.extend(self.optimizer.state()?);
         Ok(tensors)
     }
 
     pub fn load_state(&mut self, tensors: &std::collections::HashMap<String, candle_core::Tensor>) -> Result<(), AgentError> {
-        crate::agent::load_groups(&[("planner".to_string(), self.transformer.params().clone())], tensors)?;
+        crate::agent::load_groups(&self.transformer.params("planner"), tensors)?;
         Ok(self.optimizer.load_state(tensors)?)
     }
 }
