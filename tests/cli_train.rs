@@ -175,6 +175,14 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
 /// A U-shaped maze: S and G are 8 m apart with a wall between them, the path is 6 cells.
 const U_MAZE: &str = "name = \"u\"\nepisode_steps = 300\neval_goal_in_play_goals = false\ngrid = \"\"\"\n#####\n#S..#\n###.#\n#G..#\n#####\n\"\"\"\n";
 
+/// The U-maze file and 100 diverse PointMaze episodes of 300 steps on it, in `tmp`.
+fn u_maze_data(tmp: &TempDir) -> (String, String) {
+    let maze = tmp.write("u.toml", U_MAZE).display().to_string();
+    let data = tmp.0.join("u.npz").display().to_string();
+    json(&waymark(&tmp.0, &["--maze-file", &maze, "collect", "pointmaze-u-v0", "--kind", "diverse", "--episodes", "100", "--steps", "300", "--out", &data, "--json"]));
+    (maze, data)
+}
+
 #[test]
 fn flat_baselines_learn_to_reach_pointmaze_goals() {
     // PointMaze's oracle acts on the state alone; 6000 steps take GCBC and GCIQL from random
@@ -184,11 +192,8 @@ fn flat_baselines_learn_to_reach_pointmaze_goals() {
     // the current one, still 0/20 after 30k steps; docs/results/baselines.md). (The
     // hierarchical agents need far longer.)
     let tmp = TempDir::new("baselines-pointmaze");
-    let maze = tmp.write("u.toml", U_MAZE);
-    let maze = maze.to_str().unwrap();
-    let data = tmp.0.join("u.npz");
-    let data = data.to_str().unwrap();
-    json(&waymark(&tmp.0, &["--maze-file", maze, "collect", "pointmaze-u-v0", "--kind", "diverse", "--episodes", "100", "--steps", "300", "--out", data, "--json"]));
+    let (maze, data) = u_maze_data(&tmp);
+    let (maze, data) = (maze.as_str(), data.as_str());
     let random = json(&waymark(&tmp.0, &["--maze-file", maze, "rollout", "pointmaze-u-v0", "--policy", "random", "--episodes", "20", "--json"]));
     assert_eq!(random["success_rate"], 0.0);
     let preset = tmp.write(
@@ -218,11 +223,8 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     // QPHIL end to end on the U-maze: the tokenizer and planner fitted by `prepare`, the two
     // low-level policies by the batch updates, then Algorithm 1 in `waymark eval`, recorded.
     let tmp = TempDir::new("qphil-pointmaze");
-    let maze = tmp.write("u.toml", U_MAZE);
-    let maze = maze.to_str().unwrap();
-    let data = tmp.0.join("u.npz");
-    let data = data.to_str().unwrap();
-    json(&waymark(&tmp.0, &["--maze-file", maze, "collect", "pointmaze-u-v0", "--kind", "diverse", "--episodes", "100", "--steps", "300", "--out", data, "--json"]));
+    let (maze, data) = u_maze_data(&tmp);
+    let (maze, data) = (maze.as_str(), data.as_str());
     let preset = tmp.write(
         "q-preset.toml",
         "name = \"q\"\ndescription = \"test\"\ntrain_steps = 3000\nbatch_size = 256\nlog_every = 500\nvalidate_every = 1000\n\

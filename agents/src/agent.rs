@@ -129,8 +129,9 @@ pub trait Agent: Send {
     /// Fits what needs the whole training dataset before the batch updates (QPHIL's tokenizer
     /// and planner) and returns metric rows `(stage, metrics)` for the log. Called at the start
     /// of every training run, resumed ones included: an agent restored from a checkpoint only
-    /// rebuilds what it derives from the data. Most agents need nothing.
-    fn prepare(&mut self, _data: &waymark_datasets::Dataset, _seed: u64) -> Result<Vec<(String, Metrics)>, AgentError> {
+    /// rebuilds what it derives from the data. Most agents need nothing. `progress` takes a
+    /// line now and then ("tokenizer 200/1833 steps") for the person waiting.
+    fn prepare(&mut self, _data: &waymark_datasets::Dataset, _seed: u64, _progress: &dyn Fn(&str)) -> Result<Vec<(String, Metrics)>, AgentError> {
         Ok(Vec::new())
     }
     /// One gradient step on `batch`; returns the step's metrics.

@@ -282,7 +282,12 @@ pub fn train(args: &TrainArgs, registry: &Registry, show_progress: bool) -> Resu
     let mut rows = truncate_metrics(&metrics_path, resumed.then_some(start_step))?;
     let mut metrics_file = std::fs::OpenOptions::new().create(true).append(true).open(&metrics_path)?;
     // Whole-dataset stages (QPHIL's tokenizer and planner); a restored agent skips the fitting.
-    let prepared = agent.prepare(&train_data, derive_seed(run.seed, 3)).context("preparing the agent on the training data")?;
+    let progress = |line: &str| {
+        if show_progress {
+            eprintln!("{line}");
+        }
+    };
+    let prepared = agent.prepare(&train_data, derive_seed(run.seed, 3), &progress).context("preparing the agent on the training data")?;
     if !prepared.is_empty() {
         let mut stage_steps: BTreeMap<String, u64> = BTreeMap::new();
         for (stage, metrics) in prepared {

@@ -285,7 +285,7 @@ impl Qphil {
     }
 
     /// Trains the tokenizer on `data`; returns metric rows every twentieth of the run.
-    fn fit_tokenizer(&mut self, data: &Dataset, xy: &[f32], rng: &mut WaymarkRng) -> Result<Vec<(String, Metrics)>, AgentError> {
+    fn fit_tokenizer(&mut self, data: &Dataset, xy: &[f32], rng: &mut WaymarkRng, progress: &dyn Fn(&str)) -> Result<Vec<(String, Metrics)>, AgentError> {
         let config = self.config.tokenizer.clone();
         self.tokenizer = Tokenizer::new(config.clone(), xy, rng)?;
         let sampler = TripletSampler::new(data, &config)?;
@@ -296,6 +296,7 @@ impl Qphil {
             sampler.sample(config.batch_size, rng, &mut batch);
             let mut metrics = self.tokenizer.update(&batch, rng)?;
             if (step + 1) % steps.div_ceil(20) == 0 || step + 1 == steps {
+                progress(&format!("QPHIL tokenizer: {}/{steps} steps", step + 1));
                 metrics.push(("tokenizer/step".into(), (step + 1) as f64));
                 rows.push(("tokenizer".to_string(), metrics));
             }
@@ -305,7 +306,7 @@ impl Qphil {
 
     /// Cleans (and stitches) the dataset's token sequences and trains the planner on them,
     /// holding out `validation_fraction` of the sequences.
-    fn fit_planner(&mut self, data: &Dataset, rng: &mut WaymarkRng) -> Result<Vec<(String, Metrics)>, AgentError> {
+    fn fit_planner(&mut self, data: &Dataset, rng: &mut WaymarkRng, progress: &dyn Fn(&str)) -> Result<Vec<(String, Metrics)>, AgentError> {
         let per_trajectory: Vec<&[Token]> = data.trajectories().map(|r| &self.row_landmarks[r]).collect();
         let (mut sequences, mut stats) = clean(per_trajectory);
         if sequences.is_empty() {
@@ -342,6 +343,7 @@ impl Qphil {
                     let examples: Vec<_> = validation.iter().map(|s| self.planner.example(s, rng)).collect();
                     metrics.extend(self.planner.validate(&examples)?.into_iter().map(|(k, v)| (format!("{k}_val"), v)));
                 }
+                progress(&format!("QPHIL planner: {}/{epochs} epochs over {} sequences", epoch + 1, sequences.len()));
                 metrics.push(("planner/epoch".into(), (epoch + 1) as f64));
                 rows.push(("planner".to_string(), metrics));
             }
@@ -447,18 +449,18 @@ impl Qphil {
 }
 
 impl Agent for Qphil {
-    fn prepare(&mut self, data: &Dataset, seed: u64) -> Result<Vec<(String, Metrics)>, AgentError> {
+    fn prepare(&mut self, data: &Dataset, seed: u64, progress: &dyn Fn(&str)) -> Result<Vec<(String, Metrics)>, AgentError> {
         let xy = xy_rows(data);
         let mut rng = rng_from_seed(seed);
         let mut rows = Vec::new();
         if !self.prepared {
-            rows.extend(self.fit_tokenizer(data, &xy, &mut rng)?);
+            rows.extend(self.fit_tokenizer(data, &xy, &mut rng, progress)?);
         }
         self.row_landmarks = self.tokenizer.tokens(&xy)?;
         self.next_landmarks = next_landmarks(&self.row_landmarks, data.trajectories());
         self.landmark_xy = self.tokenizer.landmark_positions()?;
         if !self.prepared {
-            rows.extend(self.fit_planner(data, &mut rng)?);
+            rows.extend(self.fit_planner(data, &mut rng, progress)?);
             self.prepared = true;
         }
         Ok(rows)
