@@ -244,8 +244,11 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     let planner_loss = stage("prepare/planner", "planner/loss");
     assert!(planner_loss.last() < planner_loss.first(), "{planner_loss:?}");
     assert!(stage("prepare/sequences", "sequences/stitched")[0] > 0.0);
-    // Both low-level learners train in the batch updates.
-    assert!(!stage("train", "landmark/value/loss").is_empty() && !stage("train", "goal/actor/loss").is_empty());
+    // Both low-level learners train in the batch updates, and validate on the validation
+    // data's own landmarks (relabelling them with the training rows' once gave 1000x the loss).
+    let (train_value, val_value) = (stage("train", "landmark/value/loss"), stage("val", "landmark/value/loss"));
+    assert!(!stage("train", "goal/actor/loss").is_empty());
+    assert!(*val_value.last().unwrap() < 5.0 * train_value.last().unwrap() + 1.0, "{train_value:?} vs {val_value:?}");
     // Training again resumes from the last checkpoint: the fitted tokenizer and planner are
     // restored, not fitted again.
     let again = json(&waymark(&tmp.0, &["--maze-file", maze, "train", "qphil", "--env", "pointmaze-u-v0", "--dataset", data, "--preset", preset.to_str().unwrap(), "--out", run_s, "--json"]));

@@ -127,11 +127,18 @@ pub type LandmarkMap = (Vec<u32>, Vec<[f32; 2]>);
 /// A learner.
 pub trait Agent: Send {
     /// Fits what needs the whole training dataset before the batch updates (QPHIL's tokenizer
-    /// and planner) and returns metric rows `(stage, metrics)` for the log. Called at the start
+    /// and planner) and returns metric rows `(stage, metrics)` for the log. `validation` is the
+    /// dataset [`Agent::validate`]'s batches will come from (QPHIL indexes its rows). Called at the start
     /// of every training run, resumed ones included: an agent restored from a checkpoint only
     /// rebuilds what it derives from the data. Most agents need nothing. `progress` takes a
     /// line now and then ("tokenizer 200/1833 steps") for the person waiting.
-    fn prepare(&mut self, _data: &waymark_datasets::Dataset, _seed: u64, _progress: &dyn Fn(&str)) -> Result<Vec<(String, Metrics)>, AgentError> {
+    fn prepare(
+        &mut self,
+        _data: &waymark_datasets::Dataset,
+        _validation: Option<&waymark_datasets::Dataset>,
+        _seed: u64,
+        _progress: &dyn Fn(&str),
+    ) -> Result<Vec<(String, Metrics)>, AgentError> {
         Ok(Vec::new())
     }
     /// One gradient step on `batch`; returns the step's metrics.

@@ -287,7 +287,7 @@ pub fn train(args: &TrainArgs, registry: &Registry, show_progress: bool) -> Resu
             eprintln!("{line}");
         }
     };
-    let prepared = agent.prepare(&train_data, derive_seed(run.seed, 3), &progress).context("preparing the agent on the training data")?;
+    let prepared = agent.prepare(&train_data, Some(&val_data), derive_seed(run.seed, 3), &progress).context("preparing the agent on the training data")?;
     if !prepared.is_empty() {
         let mut stage_steps: BTreeMap<String, u64> = BTreeMap::new();
         for (stage, metrics) in prepared {

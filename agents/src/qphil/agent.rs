@@ -187,9 +187,9 @@ pub struct Qphil {
     prepared: bool,
     /// Decoded world xy of each landmark.
     landmark_xy: Vec<[f32; 2]>,
-    /// Per training-dataset row: its landmark and the next different one of its trajectory.
-    row_landmarks: Vec<Token>,
-    next_landmarks: Vec<Token>,
+    /// The landmarks of the training and validation datasets' rows.
+    train_rows: RowLandmarks,
+    validation_rows: Option<RowLandmarks>,
     updates: u64,
     seed: u64,
     /// Per evaluation slot; ordered, so plans draw from the RNG in slot order.
@@ -204,6 +204,13 @@ fn coin(seed: u64, update: u64, row: usize) -> f64 {
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^= z >> 31;
     (z >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Per dataset row: its landmark and the next different one of its trajectory.
+#[derive(Clone, Debug, Default)]
+struct RowLandmarks {
+    own: Vec<Token>,
+    next: Vec<Token>,
 }
 
 /// For each row, the next landmark different from its own along its trajectory (its own when
@@ -263,8 +270,8 @@ impl Qphil {
             optimizer,
             prepared: false,
             landmark_xy,
-            row_landmarks: Vec::new(),
-            next_landmarks: Vec::new(),
+            train_rows: RowLandmarks::default(),
+            validation_rows: None,
             updates: 0,
             seed: ctx.seed,
             episodes: Mutex::new(BTreeMap::new()),
@@ -307,7 +314,7 @@ impl Qphil {
     /// Cleans (and stitches) the dataset's token sequences and trains the planner on them,
     /// holding out `validation_fraction` of the sequences.
     fn fit_planner(&mut self, data: &Dataset, rng: &mut WaymarkRng, progress: &dyn Fn(&str)) -> Result<Vec<(String, Metrics)>, AgentError> {
-        let per_trajectory: Vec<&[Token]> = data.trajectories().map(|r| &self.row_landmarks[r]).collect();
+        let per_trajectory: Vec<&[Token]> = data.trajectories().map(|r| &self.train_rows.own[r]).collect();
         let (mut sequences, mut stats) = clean(per_trajectory);
         if sequences.is_empty() {
             return Err(AgentError::Invalid("no trajectory visits two landmarks: the planner has nothing to learn (more data or more landmarks)".into()));
@@ -319,7 +326,7 @@ impl Qphil {
             let budget = (self.config.stitch_factor * sequences.len() as f64) as usize;
             stitch(&mut sequences, budget, rng, &mut stats);
         }
-        let (consistency, spread) = token_consistency(&self.row_landmarks, data.trajectories(), self.tokenizer.codebook_size());
+        let (consistency, spread) = token_consistency(&self.train_rows.own, data.trajectories(), self.tokenizer.codebook_size());
         let mut rows = vec![(
             "sequences".to_string(),
             vec![
@@ -351,14 +358,22 @@ impl Qphil {
         Ok(rows)
     }
 
-    /// The relabelled landmark transitions of `batch`: goal xy, rewards, masks.
-    fn landmark_targets(&self, batch: &GoalBatch) -> Result<(Tensor, Tensor, Tensor), AgentError> {
+    /// The landmarks of every row of `data`.
+    fn row_landmarks(&self, data: &Dataset) -> Result<RowLandmarks, AgentError> {
+        let own = self.tokenizer.tokens(&xy_rows(data))?;
+        let next = next_landmarks(&own, data.trajectories());
+        Ok(RowLandmarks { own, next })
+    }
+
+    /// The relabelled landmark transitions of `batch`, drawn from the dataset whose rows are
+    /// `rows`: goal xy, rewards, masks.
+    fn landmark_targets(&self, batch: &GoalBatch, rows: &RowLandmarks) -> Result<(Tensor, Tensor, Tensor), AgentError> {
         let mut goals = Vec::with_capacity(2 * batch.size);
         let (mut rewards, mut masks) = (Vec::with_capacity(batch.size), Vec::with_capacity(batch.size));
         for (k, &row) in batch.rows.iter().enumerate() {
             let row = row as usize;
-            let own = *self.row_landmarks.get(row).ok_or_else(|| AgentError::Invalid(format!("batch row {row} is not a row of the prepared dataset")))?;
-            let target = if coin(self.seed, self.updates, k) < self.config.landmark.p_next_landmark { self.next_landmarks[row] } else { own };
+            let own = *rows.own.get(row).ok_or_else(|| AgentError::Invalid(format!("batch row {row} is not a row of the prepared dataset")))?;
+            let target = if coin(self.seed, self.updates, k) < self.config.landmark.p_next_landmark { rows.next[row] } else { own };
             goals.extend_from_slice(&self.landmark_xy[target as usize]);
             let success = f32::from(u8::from(own == target));
             rewards.push(success - 1.0);
@@ -367,14 +382,14 @@ impl Qphil {
         Ok((tensor(goals, (batch.size, 2))?, tensor(rewards, batch.size)?, tensor(masks, batch.size)?))
     }
 
-    fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
-        if !self.prepared || self.row_landmarks.is_empty() {
-            return Err(AgentError::Invalid("QPHIL's tokenizer and planner are not prepared: call prepare on the training data first".into()));
+    fn loss(&self, batch: &GoalBatch, rows: &RowLandmarks) -> Result<(Tensor, Metrics), AgentError> {
+        if !self.prepared || rows.own.is_empty() {
+            return Err(AgentError::Invalid("QPHIL's tokenizer and planner are not prepared: call prepare on the data first".into()));
         }
         let t = BatchTensors::new(batch)?;
         let goal_settings = IvlSettings { discount: self.config.sampler.discount, expectile: self.config.goal.expectile, temperature: self.config.goal.temperature };
         let (goal_loss, mut metrics) = self.goal.loss(&IvlInputs { value: t.ivl(), actions: &t.actions, actor_goals: &t.actor_goals }, goal_settings)?;
-        let (landmark_goals, rewards, masks) = self.landmark_targets(batch)?;
+        let (landmark_goals, rewards, masks) = self.landmark_targets(batch, rows)?;
         let value = IvlBatch { observations: &t.observations, next_observations: &t.next_observations, goals: &landmark_goals, rewards: &rewards, masks: &masks };
         let c = &self.config.landmark;
         let landmark_settings = IvlSettings { discount: c.discount, expectile: c.expectile, temperature: c.temperature };
@@ -449,15 +464,15 @@ impl Qphil {
 }
 
 impl Agent for Qphil {
-    fn prepare(&mut self, data: &Dataset, seed: u64, progress: &dyn Fn(&str)) -> Result<Vec<(String, Metrics)>, AgentError> {
+    fn prepare(&mut self, data: &Dataset, validation: Option<&Dataset>, seed: u64, progress: &dyn Fn(&str)) -> Result<Vec<(String, Metrics)>, AgentError> {
         let xy = xy_rows(data);
         let mut rng = rng_from_seed(seed);
         let mut rows = Vec::new();
         if !self.prepared {
             rows.extend(self.fit_tokenizer(data, &xy, &mut rng, progress)?);
         }
-        self.row_landmarks = self.tokenizer.tokens(&xy)?;
-        self.next_landmarks = next_landmarks(&self.row_landmarks, data.trajectories());
+        self.train_rows = self.row_landmarks(data)?;
+        self.validation_rows = validation.map(|v| self.row_landmarks(v)).transpose()?;
         self.landmark_xy = self.tokenizer.landmark_positions()?;
         if !self.prepared {
             rows.extend(self.fit_planner(data, &mut rng, progress)?);
@@ -467,7 +482,7 @@ impl Agent for Qphil {
     }
 
     fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
-        let (loss, mut metrics) = self.loss(batch)?;
+        let (loss, mut metrics) = self.loss(batch, &self.train_rows)?;
         self.landmark.value.update_targets(self.config.target_update_rate)?;
         self.goal.value.update_targets(self.config.target_update_rate)?;
         metrics.extend(gradient_step(&mut self.optimizer, &loss)?);
@@ -475,8 +490,10 @@ impl Agent for Qphil {
         Ok(metrics)
     }
 
+    /// Validation batches come from the validation dataset given to `prepare`.
     fn validate(&self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
-        Ok(self.loss(batch)?.1)
+        let rows = self.validation_rows.as_ref().ok_or_else(|| AgentError::Invalid("QPHIL validates on the validation dataset given to prepare, and none was".into()))?;
+        Ok(self.loss(batch, rows)?.1)
     }
 
     /// Without episode state: plan from each row's own landmark and act toward the plan's
