@@ -149,6 +149,13 @@ inventory::submit! {
     }
 }
 inventory::submit! {
+    NamedConfig {
+        name: "qphil-replan",
+        summary: "QPHIL with the appendix's closed loop: best of 8 plans, a new plan on entering an unplanned landmark",
+        make: || Box::new(QphilConfig::named("qphil-replan", |c| c.inference = InferenceConfig { replan: super::inference::Replan::OnUnplannedLandmark, plan_samples: 8 })),
+    }
+}
+inventory::submit! {
     NamedConfig { name: "qphil-markov", summary: "QPHIL ablation: the planner sees the current landmark only", make: || Box::new(QphilConfig::named("qphil-markov", |c| c.planner.markov = true)) }
 }
 
@@ -606,6 +613,27 @@ mod tests {
     fn next_landmarks_look_ahead_within_each_trajectory() {
         let tokens = [1, 1, 2, 2, 3, 5, 5, 6];
         assert_eq!(next_landmarks(&tokens, [0..5, 5..8]), vec![2, 2, 3, 3, 3, 6, 6, 6]);
+    }
+
+    #[test]
+    fn named_variants_round_trip_and_take_the_maze_tables_of_their_type() {
+        use crate::agent::{config_from_json, default_config};
+        for name in ["qphil", "qphil-noaug", "qphil-noncontrastive", "qphil-markov", "qphil-replan"] {
+            let config = default_config(name).unwrap();
+            let json = serde_json::to_value(&config).unwrap();
+            assert_eq!(json["type"], "qphil");
+            assert_eq!(config_from_json(json.clone()).unwrap().name(), name);
+            let mut bad = json;
+            bad["tokenizer"]["not_a_field"] = serde_json::json!(1);
+            assert!(config_from_json(bad).unwrap_err().to_string().contains("not_a_field"), "{name}");
+        }
+        // [ultra.qphil] reaches a variant, which keeps its own settings.
+        let (tuned, applied) = crate::preset::apply_maze_settings(default_config("qphil-noaug").unwrap(), "ultra").unwrap();
+        assert!(applied);
+        let json = serde_json::to_value(&tuned).unwrap();
+        assert_eq!((json["name"].as_str(), json["stitching"].as_bool()), (Some("qphil-noaug"), Some(false)));
+        assert_eq!(json["tokenizer"]["codebook_size"], 48);
+        assert_eq!(json["goal"]["expectile"], 0.7);
     }
 
     #[test]
