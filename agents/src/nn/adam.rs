@@ -91,9 +91,7 @@ impl Adam {
             out.push((format!("adam.{}.m", g.name), super::tensor(g.m.clone(), g.m.len())?));
             out.push((format!("adam.{}.v", g.name), super::tensor(g.v.clone(), g.v.len())?));
         }
-        // The step count as two exact f32 halves (safetensors has no u64 in candle's writer).
-        let (hi, lo) = ((self.step >> 24) as f32, (self.step & 0xff_ffff) as f32);
-        out.push(("adam.step".to_string(), super::tensor(vec![hi, lo], 2)?));
+        out.push(("adam.step".to_string(), super::checkpoint::counter_tensor(self.step)?));
         Ok(out)
     }
 
@@ -111,8 +109,8 @@ impl Adam {
             g.m = get(&format!("adam.{}.m", g.name), g.m.len())?;
             g.v = get(&format!("adam.{}.v", g.name), g.v.len())?;
         }
-        let step = get("adam.step", 2)?;
-        self.step = ((step[0] as u64) << 24) | step[1] as u64;
+        let step = tensors.get("adam.step").ok_or_else(|| NnError::Shape("optimizer state adam.step missing".into()))?;
+        self.step = super::checkpoint::counter_from("adam.step", step)?;
         Ok(())
     }
 }

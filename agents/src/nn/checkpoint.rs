@@ -38,6 +38,20 @@ pub fn load(path: &Path) -> Result<Checkpoint, NnError> {
     Ok((tensors, metadata))
 }
 
+/// A step counter as a checkpoint tensor: two exact f32 halves (candle's safetensors writer has
+/// no u64), high 40 bits then low 24.
+pub fn counter_tensor(count: u64) -> Result<Tensor, NnError> {
+    super::tensor(vec![(count >> 24) as f32, (count & 0xff_ffff) as f32], 2)
+}
+
+/// The counter [`counter_tensor`] wrote; `name` is the tensor's, for the error.
+pub fn counter_from(name: &str, tensor: &Tensor) -> Result<u64, NnError> {
+    match tensor.flatten_all()?.to_vec1::<f32>()?.as_slice() {
+        [hi, lo] => Ok(((*hi as u64) << 24) | *lo as u64),
+        other => Err(NnError::Shape(format!("counter {name} has {} values, expected 2", other.len()))),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -34,6 +34,7 @@ use super::tokenizer::{token_consistency, Tokenizer, TokenizerConfig, TripletBat
 use crate::agent::{gradient_step, group_tensors, load_groups, AgentEvent, BatchTensors, LandmarkMap, NamedConfig};
 use crate::ivl::{IvlInputs, IvlLearner, IvlSettings};
 use crate::nn::goal_value::IvlBatch;
+use crate::nn::checkpoint::{counter_from, counter_tensor};
 use crate::nn::{tensor, Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig};
 use crate::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
 
@@ -365,9 +366,9 @@ impl Qphil {
         Ok(rows)
     }
 
-    /// The landmarks of every row of `data`.
-    fn row_landmarks(&self, data: &Dataset) -> Result<RowLandmarks, AgentError> {
-        let own = self.tokenizer.tokens(&xy_rows(data))?;
+    /// The landmarks of every row of `data`, whose positions are `xy`.
+    fn row_landmarks(&self, data: &Dataset, xy: &[f32]) -> Result<RowLandmarks, AgentError> {
+        let own = self.tokenizer.tokens(xy)?;
         let next = next_landmarks(&own, data.trajectories());
         Ok(RowLandmarks { own, next })
     }
@@ -478,8 +479,8 @@ impl Agent for Qphil {
         if !self.prepared {
             rows.extend(self.fit_tokenizer(data, &xy, &mut rng, progress)?);
         }
-        self.train_rows = self.row_landmarks(data)?;
-        self.validation_rows = validation.map(|v| self.row_landmarks(v)).transpose()?;
+        self.train_rows = self.row_landmarks(data, &xy)?;
+        self.validation_rows = validation.map(|v| self.row_landmarks(v, &xy_rows(v))).transpose()?;
         self.landmark_xy = self.tokenizer.landmark_positions()?;
         if !self.prepared {
             rows.extend(self.fit_planner(data, &mut rng, progress)?);
@@ -583,8 +584,7 @@ impl Agent for Qphil {
         tensors.extend(self.optimizer.state()?);
         tensors.extend(prefixed("qphil.tokenizer", self.tokenizer.state()?));
         tensors.extend(prefixed("qphil.planner", self.planner.state()?));
-        let (hi, lo) = ((self.updates >> 24) as f32, (self.updates & 0xff_ffff) as f32);
-        tensors.push(("qphil.updates".into(), tensor(vec![hi, lo], 2)?));
+        tensors.push(("qphil.updates".into(), counter_tensor(self.updates)?));
         tensors.push(("qphil.prepared".into(), tensor(vec![f32::from(u8::from(self.prepared))], 1)?));
         Ok(tensors)
     }
@@ -594,12 +594,9 @@ impl Agent for Qphil {
         self.optimizer.load_state(tensors)?;
         self.tokenizer.load_state(&unprefixed("qphil.tokenizer", tensors))?;
         self.planner.load_state(&unprefixed("qphil.planner", tensors))?;
-        let get = |k: &str| -> Result<Vec<f32>, AgentError> {
-            Ok(tensors.get(k).ok_or_else(|| AgentError::Invalid(format!("checkpoint has no tensor {k}")))?.flatten_all()?.to_vec1()?)
-        };
-        let updates = get("qphil.updates")?;
-        self.updates = ((updates[0] as u64) << 24) | updates[1] as u64;
-        self.prepared = get("qphil.prepared")?.first() == Some(&1.0);
+        let get = |k: &str| tensors.get(k).ok_or_else(|| AgentError::Invalid(format!("checkpoint has no tensor {k}")));
+        self.updates = counter_from("qphil.updates", get("qphil.updates")?)?;
+        self.prepared = get("qphil.prepared")?.flatten_all()?.to_vec1::<f32>()?.first() == Some(&1.0);
         self.landmark_xy = self.tokenizer.landmark_positions()?;
         Ok(())
     }
