@@ -47,6 +47,45 @@ pub struct AgentContext {
     pub maze: Option<MazeFacts>,
 }
 
+/// What of a goal observation a network reads.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GoalInput {
+    /// The whole goal observation (HIQL's and OGBench's code).
+    #[default]
+    Observation,
+    /// Only the goal's xy position (the observation's first two values): D4RL's `target_goal`,
+    /// the goal RvS-G conditions behaviour cloning on. The goal's joint angles and velocities
+    /// say nothing about where to go, and the evaluation goal's (a settled ant) differ from the
+    /// future states the policy trains on.
+    Position,
+}
+
+impl GoalInput {
+    /// How many values a goal of `goal_dim` becomes.
+    pub fn width(self, goal_dim: usize) -> usize {
+        match self {
+            GoalInput::Observation => goal_dim,
+            GoalInput::Position => goal_dim.min(2),
+        }
+    }
+
+    /// The part of `rows` row-major goals the network reads.
+    pub fn select<'a>(self, goals: &'a [f32], rows: usize) -> std::borrow::Cow<'a, [f32]> {
+        match self {
+            GoalInput::Observation => goals.into(),
+            GoalInput::Position => {
+                let width = goals.len().checked_div(rows).unwrap_or(0);
+                if width == 0 {
+                    return goals.into();
+                }
+                let keep = self.width(width);
+                goals.chunks(width).flat_map(|g| &g[..keep]).copied().collect::<Vec<f32>>().into()
+            }
+        }
+    }
+}
+
 /// What an agent may know of its maze.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MazeFacts {
@@ -159,7 +198,8 @@ pub trait Agent: Send {
         Ok(None)
     }
     /// The subgoal state (full observation) the agent heads for at each row, for drawing;
-    /// `None` for flat agents and for subgoals that are not states (HIQL's representation).
+    /// `None` for flat agents. Subgoals that are not states (HIQL's representation) come back
+    /// as the nearby state that represents them best.
     fn subgoals(&self, _observations: &[f32], _goals: &[f32], _rows: usize) -> Result<Option<Vec<Vec<f32>>>, AgentError> {
         Ok(None)
     }
@@ -297,4 +337,17 @@ pub fn load_groups(groups: &[(String, candle_core::Var)], tensors: &HashMap<Stri
 /// The tensors of parameter groups, for [`Agent::state`].
 pub fn group_tensors(groups: &[(String, candle_core::Var)]) -> Vec<(String, Tensor)> {
     groups.iter().map(|(n, v)| (n.clone(), v.as_tensor().clone())).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn goal_input_keeps_whole_goals_or_their_xy() {
+        let goals = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        assert_eq!(GoalInput::Observation.select(&goals, 2).as_ref(), &goals);
+        assert_eq!(GoalInput::Position.select(&goals, 2).as_ref(), &[1.0, 2.0, 4.0, 5.0]);
+        assert_eq!((GoalInput::Observation.width(29), GoalInput::Position.width(29)), (29, 2));
+    }
 }

@@ -15,6 +15,6 @@ pub mod preset;
 pub mod qphil;
 pub mod sampler;
 
-pub use agent::{Agent, AgentConfig, AgentContext, AgentError, AgentEvent, MazeFacts, Metrics};
+pub use agent::{Agent, AgentConfig, AgentContext, AgentError, AgentEvent, GoalInput, MazeFacts, Metrics};
 pub use preset::Preset;
 pub use sampler::{GoalBatch, GoalSampler, GoalSamplerConfig};

@@ -2,6 +2,9 @@
 //! QPHIL's table reports it: HIQL's code with AWR temperature 0 and no subgoals (reference
 //! §2.1), i.e. `max E[log pi(a | s, g)]` with `g` a uniformly drawn future state of the same
 //! trajectory, a ReLU 256x2 Gaussian actor with a learned state-independent log-std, Adam 3e-4.
+//!
+//! Named configurations: `gcbc` (the whole goal observation, as the references) and `gcbc-xy`
+//! (the goal's xy position only, as RvS-G conditions behaviour cloning on AntMaze).
 
 use std::collections::HashMap;
 
@@ -9,13 +12,17 @@ use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 use waymark_agents::agent::{concat_rows, gradient_step, group_tensors, load_groups, NamedConfig};
 use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig};
-use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
+use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalInput, GoalSamplerConfig, Metrics, Preset};
 use waymark_envs::rng::{rng_from_seed, WaymarkRng};
 
 /// GCBC's settings; defaults are the HIQL repository's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GcbcConfig {
+    /// The name runs and tables show (`gcbc`, `gcbc-xy`).
+    pub name: String,
+    /// What of the goal observation the actor reads.
+    pub goal_input: GoalInput,
     /// The actor `pi(a | s, g)`.
     pub actor: GaussianPolicyConfig,
     pub optimizer: AdamConfig,
@@ -26,6 +33,8 @@ pub struct GcbcConfig {
 impl Default for GcbcConfig {
     fn default() -> GcbcConfig {
         GcbcConfig {
+            name: "gcbc".into(),
+            goal_input: GoalInput::Observation,
             actor: GaussianPolicyConfig::default(),
             optimizer: AdamConfig::default(),
             sampler: GoalSamplerConfig {
@@ -43,10 +52,18 @@ inventory::submit! {
     NamedConfig { name: "gcbc", summary: "goal-conditioned behaviour cloning (HIQL's code, temperature 0)", make: || Box::new(GcbcConfig::default()) }
 }
 
+inventory::submit! {
+    NamedConfig {
+        name: "gcbc-xy",
+        summary: "goal-conditioned behaviour cloning on the goal's xy position only (RvS-G's goal)",
+        make: || Box::new(GcbcConfig { name: "gcbc-xy".into(), goal_input: GoalInput::Position, ..GcbcConfig::default() }),
+    }
+}
+
 #[typetag::serde(name = "gcbc")]
 impl AgentConfig for GcbcConfig {
     fn name(&self) -> &str {
-        "gcbc"
+        &self.name
     }
 
     fn sampler(&self) -> GoalSamplerConfig {
@@ -59,9 +76,9 @@ impl AgentConfig for GcbcConfig {
 
     fn build(&self, ctx: &AgentContext) -> Result<Box<dyn Agent>, AgentError> {
         let mut rng = rng_from_seed(ctx.seed);
-        let actor = GaussianPolicy::new(self.actor.clone(), ctx.obs_dim + ctx.goal_dim, ctx.action_dim, &mut rng)?;
+        let actor = GaussianPolicy::new(self.actor.clone(), ctx.obs_dim + self.goal_input.width(ctx.goal_dim), ctx.action_dim, &mut rng)?;
         let optimizer = Adam::new(self.optimizer.clone(), actor.params("actor"));
-        Ok(Box::new(Gcbc { actor, optimizer }))
+        Ok(Box::new(Gcbc { actor, optimizer, goal_input: self.goal_input }))
     }
 
     fn clone_box(&self) -> Box<dyn AgentConfig> {
@@ -73,6 +90,7 @@ impl AgentConfig for GcbcConfig {
 pub struct Gcbc {
     actor: GaussianPolicy,
     optimizer: Adam,
+    goal_input: GoalInput,
 }
 
 /// GCBC's loss: `-mean(log pi(a | s, g))`.
@@ -82,7 +100,8 @@ pub fn bc_loss(actor: &GaussianPolicy, inputs: &Tensor, actions: &Tensor) -> Res
 
 impl Gcbc {
     fn loss(&self, batch: &GoalBatch) -> Result<Tensor, AgentError> {
-        let inputs = concat_rows(&batch.observations, &batch.actor_goals, batch.size)?;
+        let goals = self.goal_input.select(&batch.actor_goals, batch.size);
+        let inputs = concat_rows(&batch.observations, &goals, batch.size)?;
         let actions = waymark_agents::nn::tensor(batch.actions.clone(), (batch.size, self.actor.action_dim()))?;
         bc_loss(&self.actor, &inputs, &actions)
     }
@@ -102,7 +121,7 @@ impl Agent for Gcbc {
     }
 
     fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
-        let inputs = concat_rows(observations, goals, rows)?;
+        let inputs = concat_rows(observations, &self.goal_input.select(goals, rows), rows)?;
         Ok(self.actor.act(&inputs, temperature, rng)?)
     }
 

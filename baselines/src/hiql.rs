@@ -154,6 +154,65 @@ pub struct Hiql {
     optimizer: Adam,
 }
 
+/// Half-width of the square searched for a representation's subgoal, per subgoal step. The
+/// oracle walks the medium maze at 0.056 m per step (29 m in 518 steps,
+/// `docs/results/oracle.md`), so the state `k` steps ahead is about `0.06 k` metres away. A
+/// trained HIQL's best match for its proposals still lay on the edge of a `0.1 k` square now and
+/// then (antmaze-medium, k = 25), so the search reaches further.
+const SUBGOAL_SEARCH_METRES_PER_STEP: f32 = 0.16;
+
+/// Points per side of each of the two search grids of [`decode_subgoal`]: the decoded point is
+/// within `half_width / 16` of the best on a fine grid (0.25 m for k = 25).
+const SUBGOAL_SEARCH_GRID: usize = 9;
+
+/// Where a representation subgoal lies, for drawing: the state `s` moved in xy to the point whose
+/// `phi(s, .)` is nearest (largest dot product) to each row's `z`, searched over a square of
+/// `half_width` metres around `s` and then over a finer square around the best point. `z` is
+/// what the high policy proposes, a direction in representation space, not a state; this
+/// decodes it to the place the low policy is being sent to.
+pub fn decode_subgoal(value: &GoalValue, observations: &[f32], z: &Tensor, half_width: f32) -> Result<Vec<Vec<f32>>, AgentError> {
+    let rows = z.dim(0)?;
+    let width = observations.len() / rows;
+    let z = z.to_vec2::<f32>()?;
+    let n = SUBGOAL_SEARCH_GRID;
+    let mut centres = vec![[0.0f32; 2]; rows];
+    let mut spacing = 2.0 * half_width / (n - 1) as f32;
+    for _pass in 0..2 {
+        let offsets = |c: [f32; 2]| (0..n * n).map(move |j| {
+            let (i, k) = ((j / n) as f32 - (n / 2) as f32, (j % n) as f32 - (n / 2) as f32);
+            [c[0] + i * spacing, c[1] + k * spacing]
+        });
+        let mut states = Vec::with_capacity(rows * n * n * width);
+        let mut candidates = Vec::with_capacity(states.capacity());
+        for (row, centre) in observations.chunks(width).zip(&centres) {
+            for [dx, dy] in offsets(*centre) {
+                states.extend_from_slice(row);
+                candidates.extend_from_slice(row);
+                let last = candidates.len() - width;
+                candidates[last] += dx;
+                candidates[last + 1] += dy;
+            }
+        }
+        let reps = value.goal_rep_detached(&rows_tensor(&states, rows * n * n)?, &rows_tensor(&candidates, rows * n * n)?)?.to_vec2::<f32>()?;
+        for (r, centre) in centres.iter_mut().enumerate() {
+            let score = |j: usize| reps[r * n * n + j].iter().zip(&z[r]).map(|(a, b)| a * b).sum::<f32>();
+            let best = (0..n * n).max_by(|&a, &b| score(a).total_cmp(&score(b))).expect("grid is not empty");
+            *centre = offsets(*centre).nth(best).expect("best is on the grid");
+        }
+        spacing /= (n - 1) as f32 / 2.0;
+    }
+    Ok(observations
+        .chunks(width)
+        .zip(centres)
+        .map(|(row, [dx, dy])| {
+            let mut goal = row.to_vec();
+            goal[0] += dx;
+            goal[1] += dy;
+            goal
+        })
+        .collect())
+}
+
 /// What the high policy is trained to output for reaching `targets` from `obs`.
 fn subgoal_targets(value: Option<&GoalValue>, obs: &Tensor, targets: &Tensor) -> Result<Tensor, AgentError> {
     match value {
@@ -281,12 +340,15 @@ impl Agent for Hiql {
     }
 
     fn subgoals(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<Vec<f32>>>, AgentError> {
-        if self.value.as_ref().and_then(GoalValue::goal_rep_dim).is_some() {
-            return Ok(None);
-        }
         let obs = rows_tensor(observations, rows)?;
         let z = self.propose(&obs, &rows_tensor(goals, rows)?, 0.0, &mut rng_from_seed(0))?;
-        Ok(Some((&obs + &z)?.to_vec2::<f32>()?))
+        match &self.value {
+            Some(v) if v.goal_rep_dim().is_some() => {
+                let steps = self.config.sampler.subgoal_steps.unwrap_or(1) as f32;
+                Ok(Some(decode_subgoal(v, observations, &length_normalize(&z)?, steps * SUBGOAL_SEARCH_METRES_PER_STEP)?))
+            }
+            _ => Ok(Some((&obs + &z)?.to_vec2::<f32>()?)),
+        }
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {

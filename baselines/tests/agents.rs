@@ -12,7 +12,7 @@ use waymark_datasets::dataset::ends_from_lengths;
 use waymark_datasets::{Dataset, DatasetParts, Matrix};
 use waymark_envs::rng::rng_from_seed;
 
-const BASELINES: [&str; 6] = ["gcbc", "gciql", "gcivl", "hgcbc", "hiql", "hiql-norep"];
+const BASELINES: [&str; 7] = ["gcbc", "gcbc-xy", "gciql", "gcivl", "hgcbc", "hiql", "hiql-norep"];
 
 /// Three trajectories on a circle whose action is a smooth function of the state.
 fn circle_data() -> Dataset {
@@ -121,7 +121,7 @@ fn every_baseline_trains_and_its_state_round_trips() {
 }
 
 #[test]
-fn hiql_subgoals_are_states_without_the_representation_only() {
+fn hiql_norep_subgoals_are_state_offsets() {
     let data = circle_data();
     let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0, maze: None };
     let mut batch = GoalBatch::default();
@@ -134,7 +134,6 @@ fn hiql_subgoals_are_states_without_the_representation_only() {
     for (s, row) in subgoals.iter().zip(obs.chunks(2)) {
         assert!((s[0] - row[0]).abs() < 0.1 && (s[1] - row[1]).abs() < 0.1, "{s:?} vs {row:?}");
     }
-    assert!(small_config("hiql").build(&ctx).unwrap().subgoals(obs, goals, 4).unwrap().is_none());
     assert!(small_config("hgcbc").build(&ctx).unwrap().value(obs, goals, 4).unwrap().is_none());
 }
 
@@ -179,4 +178,29 @@ fn a_preset_sets_every_network_of_an_agent() {
             assert_eq!(json.pointer(path).unwrap(), &serde_json::json!([24]), "{name} {path}");
         }
     }
+}
+
+#[test]
+fn a_representation_subgoal_decodes_to_the_place_it_represents() {
+    use waymark_agents::nn::{GoalRepConfig, GoalValue, GoalValueConfig};
+    let mut rng = rng_from_seed(3);
+    let config = GoalValueConfig { hidden: vec![32, 32], goal_rep: Some(GoalRepConfig { dim: 10, hidden: vec![32, 32] }), members: 2 };
+    let value = GoalValue::new(&config, 4, 4, &mut rng).unwrap();
+    // Two states (xy plus two other values) and the places 0.3-1.1 m away whose representation
+    // the high policy would propose.
+    let obs = [1.0f32, 2.0, 0.5, -0.5, 4.0, 1.0, -0.2, 0.1];
+    let targets = [1.7f32, 1.2, 0.5, -0.5, 3.1, 1.3, -0.2, 0.1];
+    let t = |v: &[f32]| waymark_agents::agent::rows_tensor(v, 2).unwrap();
+    let z = value.goal_rep_detached(&t(&obs), &t(&targets)).unwrap();
+    let decoded = waymark_baselines::hiql::decode_subgoal(&value, &obs, &z, 2.5).unwrap();
+    for (k, goal) in decoded.iter().enumerate() {
+        let (tx, ty) = (targets[4 * k], targets[4 * k + 1]);
+        // The fine grid's spacing is 2.5 / 16 m; measured: 0.08 and 0.04 m off.
+        assert!((goal[0] - tx).hypot(goal[1] - ty) < 0.3, "row {k}: {goal:?} for ({tx}, {ty})");
+        assert_eq!(&goal[2..], &obs[4 * k + 2..4 * k + 4], "only xy moves");
+    }
+    // Every drawable agent now returns subgoals, HIQL with its representation included.
+    let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0, maze: None };
+    let (obs, goals) = ([0.1f32, 0.2, 0.3, 0.4], [0.9f32, 0.9, -0.9, 0.9]);
+    assert_eq!(small_config("hiql").build(&ctx).unwrap().subgoals(&obs, &goals, 2).unwrap().unwrap().len(), 2);
 }
