@@ -184,37 +184,39 @@ fn u_maze_data(tmp: &TempDir) -> (String, String) {
 }
 
 #[test]
-fn flat_baselines_learn_to_reach_pointmaze_goals() {
-    // PointMaze's oracle acts on the state alone; 6000 steps take GCBC and GCIQL from random
-    // (0/20 on this task) to most goals reached. GCIVL is trained and recorded but its success is
-    // not asserted: on this single start and goal a deterministic policy passes the turn in all
-    // episodes or in none, so its result flips with the data (12/20 on one collection, 0/20 on
-    // the current one, still 0/20 after 30k steps; docs/results/baselines.md). (The
-    // hierarchical agents need far longer.)
+fn baselines_learn_to_reach_pointmaze_goals_from_many_starts() {
+    // Trained on the U-maze's diverse data, evaluated on `random-pointmaze-u-v0`: 20 episodes
+    // over 20 of its 50 fixed start/goal pairs (path of at least 3 cells), so no agent passes by
+    // getting one turn right. Random actions reach 0/20. Measured at these 6000 steps: GCBC 19,
+    // GCIQL 18, GCIVL 13, HIQL 14 and HIQL without representation 15 of 20
+    // (docs/results/baselines.md). HGCBC reached 0/20 (1/20 at 20k steps) and is not asserted:
+    // its behaviour-cloned high policy does not fit the 25-step offsets (validation NLL flat at
+    // 3.9, std 1.7), see the same page.
     let tmp = TempDir::new("baselines-pointmaze");
     let (maze, data) = u_maze_data(&tmp);
     let (maze, data) = (maze.as_str(), data.as_str());
-    let random = json(&waymark(&tmp.0, &["--maze-file", maze, "rollout", "pointmaze-u-v0", "--policy", "random", "--episodes", "20", "--json"]));
+    let tasks = "random-pointmaze-u-v0";
+    let random = json(&waymark(&tmp.0, &["--maze-file", maze, "rollout", tasks, "--policy", "random", "--episodes", "20", "--json"]));
     assert_eq!(random["success_rate"], 0.0);
     let preset = tmp.write(
         "u-preset.toml",
         "name = \"u\"\ndescription = \"test\"\ntrain_steps = 6000\nbatch_size = 256\nlog_every = 500\nvalidate_every = 2000\n\
          checkpoint_every = 6000\neval_episodes = 20\nactor_hidden = [64, 64]\nvalue_hidden = [64, 64]\n\n[dataset]\nepisodes = 100\nsteps = 300\n",
     );
-    for agent in ["gcbc", "gciql", "gcivl"] {
+    for agent in ["gcbc", "gciql", "gcivl", "hiql", "hiql-norep"] {
         let run = tmp.0.join(format!("run-{agent}"));
         let run_s = run.to_str().unwrap();
         json(&waymark(&tmp.0, &["--maze-file", maze, "train", agent, "--env", "pointmaze-u-v0", "--dataset", data, "--preset", preset.to_str().unwrap(), "--out", run_s, "--json"]));
         let record = run.join("eval.rrd");
-        let eval = json(&waymark(&tmp.0, &["--maze-file", maze, "eval", run_s, "--record", record.to_str().unwrap(), "--json"]));
-        if agent != "gcivl" {
-            let rate = eval["success_rate"].as_f64().unwrap();
-            assert!(rate >= 0.4, "{agent} reached {rate} of pointmaze goals");
-            assert!(eval["mean_final_distance"].as_f64().unwrap() < 0.5 * eval["mean_start_distance"].as_f64().unwrap(), "{agent}");
-        }
-        // Agents with a value function record it along every evaluated path.
+        let eval = json(&waymark(&tmp.0, &["--maze-file", maze, "eval", run_s, "--env", tasks, "--record", record.to_str().unwrap(), "--json"]));
+        let rate = eval["success_rate"].as_f64().unwrap();
+        assert!(rate >= 0.4, "{agent} reached {rate} of pointmaze goals");
+        assert!(eval["mean_final_distance"].as_f64().unwrap() < 0.5 * eval["mean_start_distance"].as_f64().unwrap(), "{agent}");
+        // Agents with a value function record it along every evaluated path; the hierarchical
+        // ones their subgoal, HIQL's representation decoded to a place.
         let entities = read_recording(&record).unwrap();
         assert_eq!(entities.contains_key("/episodes/0/value"), agent != "gcbc", "{agent}: {:?}", entities.keys());
+        assert_eq!(entities.contains_key("/episodes/0/subgoal"), agent.starts_with("hiql"), "{agent}: {:?}", entities.keys());
     }
 }
 

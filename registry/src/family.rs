@@ -23,6 +23,9 @@ pub enum Family {
     RandomAntmaze,
     /// `pointmaze-<maze>-v0`: OGBench's point mass, D4RL evaluation task.
     Pointmaze,
+    /// `random-pointmaze-<maze>-v0`: the point mass on the random-antmaze task cycle, for
+    /// learning checks over many starts and goals in seconds.
+    RandomPointmaze,
 }
 
 /// The row of the family table.
@@ -40,8 +43,14 @@ const VERSION: u32 = 0;
 
 impl Family {
     /// Every family, in listing order.
-    pub const ALL: [Family; 5] =
-        [Family::Antmaze, Family::AntmazePlay, Family::AntmazeDiverse, Family::RandomAntmaze, Family::Pointmaze];
+    pub const ALL: [Family; 6] = [
+        Family::Antmaze,
+        Family::AntmazePlay,
+        Family::AntmazeDiverse,
+        Family::RandomAntmaze,
+        Family::Pointmaze,
+        Family::RandomPointmaze,
+    ];
 
     fn row(self) -> FamilyRow {
         let row = |name, id_prefix, id_suffix, robot, random_tasks, dataset| FamilyRow {
@@ -62,6 +71,7 @@ impl Family {
             }
             Family::RandomAntmaze => row("random-antmaze", "random-antmaze-", "", Robot::Ant, true, None),
             Family::Pointmaze => row("pointmaze", "pointmaze-", "", Robot::Point, false, None),
+            Family::RandomPointmaze => row("random-pointmaze", "random-pointmaze-", "", Robot::Point, true, None),
         }
     }
 
@@ -119,6 +129,7 @@ mod tests {
             "antmaze-my_maze-diverse-v0",
             "random-antmaze-my_maze-v0",
             "pointmaze-my_maze-v0",
+            "random-pointmaze-my_maze-v0",
         ]);
         assert!(Family::Antmaze.env_id("bad name").is_err());
     }

@@ -332,7 +332,7 @@ mod tests {
     #[test]
     fn every_builtin_maze_has_every_family() {
         let ids = Registry::builtin().ids();
-        assert_eq!(ids.len(), 4 * 5);
+        assert_eq!(ids.len(), 4 * 6);
         for maze in ["medium", "large", "ultra", "extreme"] {
             for id in [
                 format!("antmaze-{maze}-v0"),
@@ -340,6 +340,7 @@ mod tests {
                 format!("antmaze-{maze}-diverse-v0"),
                 format!("random-antmaze-{maze}-v0"),
                 format!("pointmaze-{maze}-v0"),
+                format!("random-pointmaze-{maze}-v0"),
             ] {
                 assert!(ids.contains(&id), "{id} missing from {ids:?}");
             }
