@@ -20,8 +20,11 @@
 //!
 //! # Plan, shards, merge
 //!
-//! A [`Plan`] lists the cells agents outer, then envs, then seeds. A [`Shard`] `I/N` owns the
-//! cells whose position `i` in that list has `i % N == I`: round-robin, so the slow cells (a
+//! A [`Plan`] lists the cells agents outer, then envs, then seeds. An env entry `EVAL@TRAIN`
+//! evaluates on `EVAL` the run trained on `TRAIN` (Random-AntMaze's task cycle on the diverse
+//! data); it shares the run directory `runs/<agent>__<TRAIN>__seed<S>` with a `TRAIN` entry, so
+//! the run trains once. A [`Shard`] `I/N` owns the runs whose position `i` among the plan's
+//! distinct runs has `i % N == I`, with all their cells: round-robin, so the slow cells (a
 //! large maze, an expensive agent) spread over all shards instead of piling up in one. Without
 //! `--shard`, [`Shard::from_env`] takes the shard from a Slurm job array
 //! (`SLURM_ARRAY_TASK_ID - SLURM_ARRAY_TASK_MIN` of `SLURM_ARRAY_TASK_COUNT`); outside an array
@@ -80,6 +83,9 @@ pub const PLAN_FILE: &str = "plan.json";
 pub const CELLS_DIR: &str = "cells";
 /// The most seeds [`parse_seeds`] accepts, so that a typo like `0..80000000` fails at once.
 pub const MAX_SEEDS: usize = 100_000;
+/// Separates the two envs of an `EVAL@TRAIN` entry (`random-antmaze-ultra-v0@antmaze-ultra-diverse-v0`:
+/// trained on the diverse data, evaluated on the random task cycle). Env ids never contain it.
+pub const TRAINED_ON: char = '@';
 /// What the Markdown table shows for an entry without any finished seed.
 pub const MISSING: &str = "–";
 
@@ -154,6 +160,17 @@ fn parse_seed(s: &str, item: &str) -> Result<u64> {
 /// letters, digits, `_`, `-`, `.`, `:` and `/` (the characters of env ids), not empty.
 fn check_name(what: &str, name: &str) -> Result<()> {
     ensure!(!name.is_empty(), "an empty {what} name");
+    if what == "env"
+        && let Some((eval, train)) = name.split_once(TRAINED_ON)
+    {
+        ensure!(
+            !eval.is_empty() && !train.is_empty() && !train.contains(TRAINED_ON),
+            "env `{name}`: write `EVAL{TRAINED_ON}TRAIN`, one env evaluated on and one trained on"
+        );
+        ensure!(eval != train, "env `{name}` evaluates where it trains; write `{train}` alone");
+        check_name(what, eval)?;
+        return check_name(what, train);
+    }
     if let Some((column, c)) =
         name.chars().enumerate().find(|(_, c)| !(c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.' | ':' | '/')))
     {
@@ -191,13 +208,30 @@ fn file_part(name: &str) -> String {
 pub struct Cell {
     /// Agent name, as given to `--agents`.
     pub agent: String,
-    /// Env id, as given to `--envs`.
+    /// Env id, as given to `--envs`: `ENV`, or `EVAL@TRAIN` for an agent trained on `TRAIN`
+    /// (and its dataset) and evaluated on `EVAL`.
     pub env: String,
     /// Training and evaluation seed.
     pub seed: u64,
 }
 
 impl Cell {
+    /// The env the agent trains on (and whose dataset it reads).
+    pub fn train_env(&self) -> &str {
+        self.env.split_once(TRAINED_ON).map_or(&self.env, |(_, train)| train)
+    }
+
+    /// The env the agent is evaluated on.
+    pub fn eval_env(&self) -> &str {
+        self.env.split_once(TRAINED_ON).map_or(&self.env, |(eval, _)| eval)
+    }
+
+    /// Name of the cell's run directory, `<agent>__<train env>__seed<S>`: cells that differ
+    /// only in where they are evaluated share one training run.
+    pub fn run_name(&self) -> String {
+        format!("{}__{}__seed{}", file_part(&self.agent), file_part(self.train_env()), self.seed)
+    }
+
     /// The cell's file name, `<agent>__<env>__seed<S>.json` (see the module doc for escaping).
     pub fn file_name(&self) -> String {
         format!("{}__{}__seed{}.json", file_part(&self.agent), file_part(&self.env), self.seed)
@@ -256,7 +290,7 @@ impl Plan {
         Ok(())
     }
 
-    /// Every cell, agents outer, then envs, then seeds. A cell's position here decides its shard.
+    /// Every cell, agents outer, then envs, then seeds.
     pub fn cells(&self) -> Vec<Cell> {
         let mut cells = Vec::with_capacity(self.agents.len() * self.envs.len() * self.seeds.len());
         for agent in &self.agents {
@@ -269,9 +303,23 @@ impl Plan {
         cells
     }
 
-    /// The cells `shard` owns, in plan order (see [`Shard::owns`]).
+    /// The cells `shard` owns, in plan order (see [`Shard::owns`]). Shards are dealt training
+    /// runs, not cells: the position that decides is the cell's run's among the plan's distinct
+    /// runs, so every cell of one run (`ENV` and `EVAL@ENV`) is in one shard and no two shards
+    /// ever train the same run.
     pub fn shard_cells(&self, shard: Shard) -> Vec<Cell> {
-        self.cells().into_iter().enumerate().filter(|&(i, _)| shard.owns(i)).map(|(_, c)| c).collect()
+        let mut runs: Vec<String> = Vec::new();
+        self.cells()
+            .into_iter()
+            .filter(|cell| {
+                let name = cell.run_name();
+                let i = runs.iter().position(|r| *r == name).unwrap_or_else(|| {
+                    runs.push(name);
+                    runs.len() - 1
+                });
+                shard.owns(i)
+            })
+            .collect()
     }
 
     /// Whether `cell` is one of this plan's cells.
@@ -1101,6 +1149,31 @@ mod tests {
         assert!(json["entries"][3]["mean"].is_null());
         let back: Table = serde_json::from_value(json).unwrap();
         assert_eq!(back, t);
+    }
+
+    #[test]
+    fn eval_at_train_entries_share_their_training_run_and_shard() {
+        let envs = parse_list("antmaze-u-diverse-v0,random-antmaze-u-v0@antmaze-u-diverse-v0,antmaze-w-diverse-v0").unwrap();
+        let plan = Plan::new(vec!["gcbc".into(), "hiql".into()], envs, vec![0, 1], "quick").unwrap();
+        let cell = &plan.cells()[2];
+        assert_eq!((cell.eval_env(), cell.train_env()), ("random-antmaze-u-v0", "antmaze-u-diverse-v0"));
+        assert_eq!(cell.run_name(), "gcbc__antmaze-u-diverse-v0__seed0");
+        assert_eq!(cell.run_name(), plan.cells()[0].run_name());
+        assert_ne!(cell.file_name(), plan.cells()[0].file_name());
+        let plain = &plan.cells()[4];
+        assert_eq!((plain.eval_env(), plain.train_env()), ("antmaze-w-diverse-v0", "antmaze-w-diverse-v0"));
+        // 12 cells, 8 distinct runs; each run's cells land in one shard, and every cell in one.
+        for count in 1..=4 {
+            let shards: Vec<Vec<Cell>> = (0..count).map(|index| plan.shard_cells(Shard { index, count })).collect();
+            assert_eq!(shards.iter().map(Vec::len).sum::<usize>(), 12);
+            for cell in plan.cells() {
+                let owners: Vec<usize> = (0..count).filter(|&k| shards[k].iter().any(|c| c.run_name() == cell.run_name())).collect();
+                assert_eq!(owners.len(), 1, "{cell} with {count} shards: {owners:?}");
+            }
+        }
+        for bad in ["@antmaze-u-v0", "random-antmaze-u-v0@", "a@b@c", "a@a", "a b@c"] {
+            assert!(Plan::new(vec!["gcbc".into()], vec![bad.into()], vec![0], "quick").is_err(), "{bad}");
+        }
     }
 
     #[test]

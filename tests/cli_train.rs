@@ -170,6 +170,20 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     // Another matrix in the same out dir is refused.
     let o = waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", "antmaze-large-diverse-v0", "--seeds", "0", "--preset", &preset, "--out", out_s]);
     assert!(stderr(&o).contains("different"));
+
+    // `EVAL@TRAIN`: the run trained for the diverse cell is evaluated again on the random tasks,
+    // not trained twice, and the table has a row for each.
+    let both = tmp.0.join("bench-random");
+    let envs = "antmaze-medium-diverse-v0,random-antmaze-medium-v0@antmaze-medium-diverse-v0";
+    let o = waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", envs, "--seeds", "0", "--preset", &preset, "--out", both.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let runs: Vec<_> = std::fs::read_dir(both.join("runs")).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(runs, ["gcbc__antmaze-medium-diverse-v0__seed0"]);
+    let table = std::fs::read_to_string(both.join("table.md")).unwrap();
+    assert!(table.contains("| random-antmaze-medium-v0@antmaze-medium-diverse-v0 |") && table.contains("2/2 cells finished"), "{table}");
+    let cell: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(both.join("cells/gcbc__random-antmaze-medium-v0@antmaze-medium-diverse-v0__seed0.json")).unwrap()).unwrap();
+    assert_eq!(cell["per_task_success"].as_array().unwrap().len(), 4, "4 episodes over 4 of the 50 random pairs: {cell}");
 }
 
 /// A U-shaped maze: S and G are 8 m apart with a wall between them, the path is 6 cells.

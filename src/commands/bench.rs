@@ -43,6 +43,8 @@ pub struct BenchRunArgs {
     #[arg(long)]
     pub agents: Option<String>,
     /// Env ids, comma-separated (`-play`/`-diverse` ids, whose datasets are collected once).
+    /// `EVAL@TRAIN` evaluates the run trained on `TRAIN` on `EVAL`, e.g.
+    /// `random-antmaze-ultra-v0@antmaze-ultra-diverse-v0`; it shares the run of a `TRAIN` entry.
     #[arg(long)]
     pub envs: Option<String>,
     /// Seeds: `0..8`, `0..=7`, `3` or `0,2,5`.
@@ -71,8 +73,9 @@ pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
         anyhow::bail!("waymark bench needs --agents, --envs and --out (or the merge subcommand)")
     };
     let plan = Plan::new(parse_list(&agents)?, parse_list(&envs)?, parse_seeds(&a.seeds)?, a.preset.clone())?;
-    for env in &plan.envs {
-        registry.spec(env)?;
+    for cell in plan.cells() {
+        registry.spec(cell.train_env())?;
+        registry.spec(cell.eval_env())?;
     }
     plan.save_or_check(&out)?;
     let shard = match &a.shard {
@@ -87,10 +90,10 @@ pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
             println!("[{}/{}] {cell}: finished, skipped", n + 1, cells.len());
             continue;
         }
-        let run_dir = out.join("runs").join(cell.file_name().trim_end_matches(".json"));
+        let run_dir = out.join("runs").join(cell.run_name());
         let train_args = TrainArgs {
             agent: cell.agent.clone(),
-            env: cell.env.clone(),
+            env: cell.train_env().to_string(),
             dataset: None,
             preset: plan.preset.clone(),
             seed: cell.seed,
@@ -100,7 +103,8 @@ pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
         let started = Instant::now();
         let trained = train(&train_args, registry, true)?;
         let train_seconds = started.elapsed().as_secs_f64();
-        let eval_args = EvalArgs { run: run_dir.clone(), episodes: None, env: None, seed: 0, temperature: 0.0, record: None, json: true };
+        let eval_env = (cell.eval_env() != cell.train_env()).then(|| cell.eval_env().to_string());
+        let eval_args = EvalArgs { run: run_dir.clone(), episodes: None, env: eval_env, seed: 0, temperature: 0.0, record: None, json: true };
         let (report, _) = evaluate(&eval_args, registry)?;
         let result = CellResult {
             agent: cell.agent.clone(),
