@@ -9,14 +9,15 @@ $(MUJOCO_LIB): scripts/setup-mujoco.sh
 	./scripts/setup-mujoco.sh
 
 # Roll out the scripted oracle on AntMaze-Medium (a rerun recording), then the learning
-# pipeline on the `demo` preset: collect a small diverse dataset (cached), train GCBC on two
-# seeds, evaluate, print the success table, and record one run's evaluation episodes.
+# pipeline on the `demo` preset: collect a small diverse dataset (cached), train GCBC and QPHIL
+# on two seeds each, evaluate, print the success table, and record one run of each.
 demo: setup
 	cargo build --release --bin waymark
 	mkdir -p out
 	./target/release/waymark rollout antmaze-medium-v0 --policy oracle --episodes 20 --record out/demo.rrd
-	./target/release/waymark bench --agents gcbc --envs antmaze-medium-diverse-v0 --seeds 0..2 --preset demo --out out/demo-bench
+	./target/release/waymark bench --agents gcbc,qphil --envs antmaze-medium-diverse-v0 --seeds 0..2 --preset demo --out out/demo-bench
 	./target/release/waymark eval out/demo-bench/runs/gcbc__antmaze-medium-diverse-v0__seed0 --record out/demo-eval.rrd
+	./target/release/waymark eval out/demo-bench/runs/qphil__antmaze-medium-diverse-v0__seed0 --record out/demo-qphil.rrd
 
 test: setup
 	cargo test --workspace
