@@ -10,7 +10,7 @@ use std::process::{Command, Output};
 use serde_json::Value;
 
 const BUILTIN_MAZES: [&str; 4] = ["medium", "large", "ultra", "extreme"];
-const FAMILIES: [&str; 5] = ["antmaze", "antmaze-play", "antmaze-diverse", "random-antmaze", "pointmaze"];
+const FAMILIES: [&str; 6] = ["antmaze", "antmaze-play", "antmaze-diverse", "random-antmaze", "pointmaze", "random-pointmaze"];
 
 /// The binary with `args`, without any `WAYMARK_MAZES` the test runner may have.
 fn waymark(args: &[&str]) -> Command {
@@ -57,7 +57,7 @@ fn envs_list_has_every_family_of_every_builtin_maze() {
                 .find(|r| r["maze"] == maze && r["family"] == family)
                 .unwrap_or_else(|| panic!("no {family} env for {maze}"));
             assert!(row["file"].is_null());
-            let robot = if family == "pointmaze" { "point" } else { "ant" };
+            let robot = if family.ends_with("pointmaze") { "point" } else { "ant" };
             assert_eq!(row["robot"], robot);
         }
     }
