@@ -172,7 +172,10 @@ const SUBGOAL_SEARCH_GRID: usize = 9;
 /// decodes it to the place the low policy is being sent to.
 pub fn decode_subgoal(value: &GoalValue, observations: &[f32], z: &Tensor, half_width: f32) -> Result<Vec<Vec<f32>>, AgentError> {
     let rows = z.dim(0)?;
-    let width = observations.len() / rows;
+    let width = observations.len().checked_div(rows).unwrap_or(0);
+    if width < 2 || width * rows != observations.len() {
+        return Err(AgentError::Invalid(format!("cannot split {} values into {rows} observations with an xy", observations.len())));
+    }
     let z = z.to_vec2::<f32>()?;
     let n = SUBGOAL_SEARCH_GRID;
     let mut centres = vec![[0.0f32; 2]; rows];
