@@ -203,6 +203,11 @@ fn file_part(name: &str) -> String {
 // ---------------------------------------------------------------------------------------------
 // Cells and the plan
 
+/// The (evaluation, training) envs of an `--envs` entry: `ENV` is both, `EVAL@TRAIN` two.
+pub fn envs_of(entry: &str) -> (&str, &str) {
+    entry.split_once(TRAINED_ON).unwrap_or((entry, entry))
+}
+
 /// One cell of the matrix: an agent trained and evaluated on an env with a seed.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Cell {
@@ -218,12 +223,12 @@ pub struct Cell {
 impl Cell {
     /// The env the agent trains on (and whose dataset it reads).
     pub fn train_env(&self) -> &str {
-        self.env.split_once(TRAINED_ON).map_or(&self.env, |(_, train)| train)
+        envs_of(&self.env).1
     }
 
     /// The env the agent is evaluated on.
     pub fn eval_env(&self) -> &str {
-        self.env.split_once(TRAINED_ON).map_or(&self.env, |(eval, _)| eval)
+        envs_of(&self.env).0
     }
 
     /// Name of the cell's run directory, `<agent>__<train env>__seed<S>`: cells that differ
@@ -308,16 +313,12 @@ impl Plan {
     /// runs, so every cell of one run (`ENV` and `EVAL@ENV`) is in one shard and no two shards
     /// ever train the same run.
     pub fn shard_cells(&self, shard: Shard) -> Vec<Cell> {
-        let mut runs: Vec<String> = Vec::new();
+        let mut runs: HashMap<String, usize> = HashMap::new();
         self.cells()
             .into_iter()
             .filter(|cell| {
-                let name = cell.run_name();
-                let i = runs.iter().position(|r| *r == name).unwrap_or_else(|| {
-                    runs.push(name);
-                    runs.len() - 1
-                });
-                shard.owns(i)
+                let next = runs.len();
+                shard.owns(*runs.entry(cell.run_name()).or_insert(next))
             })
             .collect()
     }

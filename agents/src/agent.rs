@@ -79,11 +79,16 @@ impl GoalInput {
                 if width == 0 {
                     return goals.into();
                 }
-                let keep = self.width(width);
-                goals.chunks(width).flat_map(|g| &g[..keep]).copied().collect::<Vec<f32>>().into()
+                xy_of(goals, width).into()
             }
         }
     }
+}
+
+/// The xy (first two values, at most) of each `width`-wide row of `rows`.
+pub fn xy_of(rows: &[f32], width: usize) -> Vec<f32> {
+    let keep = width.min(2);
+    rows.chunks(width).flat_map(|r| &r[..keep]).copied().collect()
 }
 
 /// What an agent may know of its maze.

@@ -73,9 +73,9 @@ pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
         anyhow::bail!("waymark bench needs --agents, --envs and --out (or the merge subcommand)")
     };
     let plan = Plan::new(parse_list(&agents)?, parse_list(&envs)?, parse_seeds(&a.seeds)?, a.preset.clone())?;
-    for cell in plan.cells() {
-        registry.spec(cell.train_env())?;
-        registry.spec(cell.eval_env())?;
+    for (eval, train) in plan.envs.iter().map(|entry| matrix::envs_of(entry)) {
+        registry.spec(train)?;
+        registry.spec(eval)?;
     }
     plan.save_or_check(&out)?;
     let shard = match &a.shard {

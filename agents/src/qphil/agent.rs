@@ -31,7 +31,7 @@ use super::inference::{best_plan, Control, InferenceConfig, PlanEvent, PlanFollo
 use super::planner::{Planner, PlannerConfig};
 use super::sequences::{clean, stitch, Token};
 use super::tokenizer::{token_consistency, Tokenizer, TokenizerConfig, TripletBatch, TripletSampler};
-use crate::agent::{gradient_step, group_tensors, load_groups, AgentEvent, BatchTensors, LandmarkMap, NamedConfig};
+use crate::agent::{gradient_step, group_tensors, load_groups, xy_of, AgentEvent, BatchTensors, LandmarkMap, NamedConfig};
 use crate::ivl::{IvlInputs, IvlLearner, IvlSettings};
 use crate::nn::goal_value::IvlBatch;
 use crate::nn::checkpoint::{counter_from, counter_tensor};
@@ -239,7 +239,7 @@ pub fn next_landmarks(tokens: &[Token], trajectories: impl IntoIterator<Item = s
 }
 
 fn xy_rows(data: &Dataset) -> Vec<f32> {
-    (0..data.rows()).flat_map(|i| data.observations().row(i)[..2].to_vec()).collect()
+    xy_of(data.observations().data(), data.obs_dim())
 }
 
 fn prefixed(prefix: &str, tensors: Vec<(String, Tensor)>) -> Vec<(String, Tensor)> {
@@ -408,8 +408,7 @@ impl Qphil {
 
     /// Landmarks of observation rows (`obs_dim` wide).
     fn landmarks_of(&self, rows: &[f32], width: usize) -> Result<Vec<Token>, AgentError> {
-        let xy: Vec<f32> = rows.chunks(width).flat_map(|r| r[..2].to_vec()).collect();
-        self.tokenizer.tokens(&xy)
+        self.tokenizer.tokens(&xy_of(rows, width))
     }
 
     /// Plans for the followers that need one (best of `plan_samples`).
