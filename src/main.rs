@@ -77,7 +77,7 @@ fn main() -> ExitCode {
             Command::Dataset { command } => commands::dataset::run(command, &registry),
             Command::Train(args) => commands::train::run(args, &registry),
             Command::Eval(args) => commands::eval::run(args, &registry),
-            Command::Bench(args) => commands::bench::run(args, &registry),
+            Command::Bench(args) => commands::bench::run(args, &registry, &cli.maze_file),
             Command::Agents { name } => commands::agents::run_agents(name),
             Command::Presets { command } => commands::agents::run_presets(command),
         }

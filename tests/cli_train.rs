@@ -1,5 +1,5 @@
 //! `waymark train`, `eval` and `bench` end to end through the built binary: a smoke run,
-//! resuming a killed run, and a sharded benchmark merged into the table.
+//! resuming a killed run, and a sharded benchmark merged into the table or run as parallel jobs.
 
 mod common;
 use common::{json, stderr, waymark, TempDir};
@@ -167,6 +167,31 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     assert!(table.contains("3/3 cells finished") && !table.contains("(2/3)"), "all three seeds are in: {table}");
     let csv = std::fs::read_to_string(out.join("table.csv")).unwrap();
     assert!(csv.lines().nth(1).unwrap().starts_with("antmaze-medium-diverse-v0,gcbc,3,"), "{csv}");
+    // `--jobs 2`: the same matrix as two child processes of one thread each, into one dir,
+    // with the table written at the end; every run ends bit-identical to the sharded one.
+    let jobs = tmp.0.join("bench-jobs");
+    let o = waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", "antmaze-medium-diverse-v0", "--seeds", "0..3", "--preset", &preset, "--out", jobs.to_str().unwrap(), "--jobs", "2"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("[job 0] bench: 2 of 3 cells in shard 0/2") && stdout.contains("[job 1] bench: 1 of 3 cells in shard 1/2"), "{stdout}");
+    assert!(std::fs::read_to_string(jobs.join("table.md")).unwrap().contains("3/3 cells finished"));
+    let last_checkpoint = |run: &std::path::Path| {
+        let mut names: Vec<_> = std::fs::read_dir(run.join("checkpoints")).unwrap().map(|e| e.unwrap().path()).collect();
+        names.sort();
+        checkpoint::load(names.last().unwrap()).unwrap().0
+    };
+    for seed in 0..3 {
+        let run = format!("runs/gcbc__antmaze-medium-diverse-v0__seed{seed}");
+        let (a, b) = (last_checkpoint(&out.join(&run)), last_checkpoint(&jobs.join(&run)));
+        assert_eq!(a.len(), b.len());
+        for (name, tensor) in &a {
+            let values = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            assert_eq!(values(tensor), values(&b[name]), "seed {seed}: {name} differs between the sharded and the --jobs bench");
+        }
+    }
+    let o = waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", "antmaze-medium-diverse-v0", "--seeds", "0", "--preset", &preset, "--out", out_s, "--jobs", "0"]);
+    assert!(stderr(&o).contains("--jobs 0"), "{}", stderr(&o));
+
     // Another matrix in the same out dir is refused.
     let o = waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", "antmaze-large-diverse-v0", "--seeds", "0", "--preset", &preset, "--out", out_s]);
     assert!(stderr(&o).contains("different"));

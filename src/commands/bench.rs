@@ -1,19 +1,23 @@
 //! `waymark bench --agents a,b --envs x,y --seeds 0..8 --preset P --out DIR [--shard I/N]`: trains
 //! and evaluates every (agent, env, seed) cell under one protocol and writes the paper-style
 //! table; `waymark bench merge DIR...` joins the cells of shards. The bookkeeping (plan,
-//! shards, cell files, table) is `waymark::matrix`; this module runs cells.
+//! shards, cell files, table) is `waymark::matrix`; this module runs cells, in this process or,
+//! with `--jobs N`, in N child processes that each run one shard into the same out dir.
 
-use std::path::PathBuf;
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 
 use waymark::matrix::{self, load_table, merge, parse_list, parse_seeds, write_cell, write_table, CellResult, Plan, Shard};
 use waymark_registry::Registry;
 
 use super::eval::{evaluate, EvalArgs};
-use super::train::{train, TrainArgs};
+use super::train::{preset_dataset, train, TrainArgs};
+use waymark_agents::Preset;
 
 #[derive(Args)]
 #[command(args_conflicts_with_subcommands = true)]
@@ -57,9 +61,16 @@ pub struct BenchRunArgs {
     /// Run only shard I of N (0-based); defaults from Slurm's job-array variables.
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
+    /// Train N runs at once, each in a child process with cores/N threads (unless
+    /// RAYON_NUM_THREADS is set). At batch 256 one run gains little from a second thread,
+    /// so N single-thread runs get more done (docs/results/baselines.md); the results are
+    /// bit-identical to a single process's.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub jobs: usize,
 }
 
-pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
+/// `maze_files` are the `--maze-file`s this process registered, passed on to `--jobs` children.
+pub fn run(args: BenchArgs, registry: &Registry, maze_files: &[PathBuf]) -> Result<()> {
     if let Some(BenchCommand::Merge { dirs, out }) = args.command {
         let out = out.unwrap_or_else(|| dirs[0].clone());
         let table = merge(&dirs, &out)?;
@@ -70,8 +81,11 @@ pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
     }
     let a = args.run;
     let (Some(agents), Some(envs), Some(out)) = (a.agents, a.envs, a.out) else {
-        anyhow::bail!("waymark bench needs --agents, --envs and --out (or the merge subcommand)")
+        bail!("waymark bench needs --agents, --envs and --out (or the merge subcommand)")
     };
+    if a.jobs == 0 {
+        bail!("--jobs 0: give the number of runs to train at once, at least 1");
+    }
     let plan = Plan::new(parse_list(&agents)?, parse_list(&envs)?, parse_seeds(&a.seeds)?, a.preset.clone())?;
     for (eval, train) in plan.envs.iter().map(|entry| matrix::envs_of(entry)) {
         registry.spec(train)?;
@@ -82,6 +96,9 @@ pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
         Some(s) => Shard::parse(s)?,
         None => Shard::from_env()?.unwrap_or(Shard::ALL),
     };
+    if a.jobs > 1 {
+        return run_jobs(&plan, shard, a.jobs, &out, registry, maze_files);
+    }
     let cells = plan.shard_cells(shard);
     let commit = git_commit();
     println!("bench: {} of {} cells in shard {shard}, preset {}, out {}", cells.len(), plan.cells().len(), plan.preset, out.display());
@@ -131,11 +148,15 @@ pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
             train_seconds
         );
     }
-    let table = load_table(&out)?;
+    finish(&out, shard)
+}
+
+/// Prints the table when `shard` is the whole plan (and writes it), or the progress otherwise:
+/// shards leave the table to `merge` so they never race on one file.
+fn finish(out: &Path, shard: Shard) -> Result<()> {
+    let table = load_table(out)?;
     if shard.count == 1 {
-        // Only an unsharded bench writes the table; shards leave it to `merge` so they never
-        // race on one file.
-        write_table(&out, &table)?;
+        write_table(out, &table)?;
         print!("{}", table.to_markdown());
         println!("wrote {}/table.{{md,csv,json}}", out.display());
     } else {
@@ -143,6 +164,58 @@ pub fn run(args: BenchArgs, registry: &Registry) -> Result<()> {
         println!("shard {shard} done; {done} of {total} cells finished; when all are, run `waymark bench merge {}`", out.display());
     }
     Ok(())
+}
+
+/// Runs `shard` of `plan` as `jobs` child processes, child `j` taking the sub-shard
+/// `shard.index + shard.count * j` of `shard.count * jobs` (together exactly `shard`'s runs),
+/// all writing into `out`. The datasets are collected here first, so no two children collect
+/// the same one.
+fn run_jobs(plan: &Plan, shard: Shard, jobs: usize, out: &Path, registry: &Registry, maze_files: &[PathBuf]) -> Result<()> {
+    let preset = Preset::load(&plan.preset).map_err(anyhow::Error::msg)?;
+    let train_envs: std::collections::BTreeSet<&str> = plan.envs.iter().map(|entry| matrix::envs_of(entry).1).collect();
+    for env in train_envs {
+        preset_dataset(env, registry, &preset, false)?;
+    }
+    let exe = std::env::current_exe().context("locating the waymark binary to run the jobs")?;
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).div_ceil(jobs).max(1);
+    println!("bench: shard {shard} as {jobs} jobs of {threads} thread(s) each, out {}", out.display());
+    let mut children = Vec::new();
+    for j in 0..jobs {
+        let sub = Shard::new(shard.index + shard.count * j, shard.count * jobs)?;
+        let mut cmd = Command::new(&exe);
+        for file in maze_files {
+            cmd.arg("--maze-file").arg(file);
+        }
+        cmd.args(["bench", "--agents", &plan.agents.join(","), "--envs", &plan.envs.join(","), "--seeds"])
+            .arg(plan.seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(","))
+            .args(["--preset", &plan.preset, "--shard", &sub.to_string(), "--out"])
+            .arg(out)
+            .stdout(Stdio::piped());
+        if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+            cmd.env("RAYON_NUM_THREADS", threads.to_string());
+        }
+        let mut child = cmd.spawn().with_context(|| format!("starting job {j} ({})", exe.display()))?;
+        let stdout = child.stdout.take().expect("stdout is piped");
+        // Each child's lines, prefixed with its job, as they come.
+        let echo = std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
+                println!("[job {j}] {line}");
+            }
+        });
+        children.push((j, sub, child, echo));
+    }
+    let mut failed = Vec::new();
+    for (j, sub, mut child, echo) in children {
+        let status = child.wait().with_context(|| format!("waiting for job {j}"))?;
+        let _ = echo.join();
+        if !status.success() {
+            failed.push(format!("job {j} (shard {sub}): {status}"));
+        }
+    }
+    if !failed.is_empty() {
+        bail!("{} of {jobs} jobs failed (their errors are above; rerun to resume): {}", failed.len(), failed.join("; "));
+    }
+    finish(out, shard)
 }
 
 /// The commit the binary runs from, when run inside a git checkout.

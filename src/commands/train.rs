@@ -141,22 +141,7 @@ fn prepare_run(args: &TrainArgs, registry: &Registry, quiet: bool) -> Result<Run
     let (agent, _) = apply_preset_settings(agent, &preset)?;
     let dataset = match &args.dataset {
         Some(path) => path.clone(),
-        None => {
-            let Some(kind) = spec.dataset else {
-                bail!("{} names no dataset; pass --dataset FILE or use a -play/-diverse id", args.env)
-            };
-            let settings = CollectSettings {
-                kind,
-                episodes: preset.dataset.episodes,
-                steps: preset.dataset.steps,
-                noise: 0.2,
-                seed: 0,
-                collector_version: COLLECTOR_VERSION,
-            };
-            let path = cached_path(&data_dir()?, &args.env, &settings);
-            collect_or_reuse(&spec, &args.env, &settings, &path, false, quiet)?;
-            path
-        }
+        None => preset_dataset(&args.env, registry, &preset, quiet)?,
     };
     let run = RunFile { agent, env: args.env.clone(), dataset, preset, seed: args.seed, waymark_version: env!("CARGO_PKG_VERSION").into() };
     let run_json = args.out.join("run.json");
@@ -170,6 +155,26 @@ fn prepare_run(args: &TrainArgs, registry: &Registry, quiet: bool) -> Result<Run
         write_atomic(&run_json, serde_json::to_string_pretty(&run)?.as_bytes())?;
     }
     Ok(run)
+}
+
+/// The cached dataset that `preset` names for the `-play`/`-diverse` env `env`, collected
+/// first when the cache lacks it.
+pub fn preset_dataset(env: &str, registry: &Registry, preset: &Preset, quiet: bool) -> Result<PathBuf> {
+    let spec = registry.spec(env)?;
+    let Some(kind) = spec.dataset else {
+        bail!("{env} names no dataset; pass --dataset FILE or use a -play/-diverse id")
+    };
+    let settings = CollectSettings {
+        kind,
+        episodes: preset.dataset.episodes,
+        steps: preset.dataset.steps,
+        noise: 0.2,
+        seed: 0,
+        collector_version: COLLECTOR_VERSION,
+    };
+    let path = cached_path(&data_dir()?, env, &settings);
+    collect_or_reuse(&spec, env, &settings, &path, false, quiet)?;
+    Ok(path)
 }
 
 fn checkpoint_dir(run: &Path) -> PathBuf {

@@ -19,6 +19,11 @@ const GELU_A: f32 = 0.044_715;
 /// Rows per parallel chunk: fewer and the thread hand-off costs more than the work.
 const MIN_ROWS_PER_TASK: usize = 32;
 
+/// Rows per partial sum of a reduction over rows. Fixed, not derived from the thread count,
+/// so the partials are added in the same order on any number of threads and a seed gives
+/// bit-identical training whatever `RAYON_NUM_THREADS` or `waymark bench --jobs` is.
+const REDUCTION_ROWS_PER_TASK: usize = 64;
+
 /// Runs `$body` compiled with the widest vector extension this CPU has. The body is inlined
 /// into each `#[target_feature]` copy so LLVM vectorises the plain loops inside it.
 macro_rules! dispatch_simd {
@@ -310,8 +315,7 @@ pub struct HiddenCache<'a> {
 /// and d(loss)/dz on exit; parameter gradients are written (not added) to `grads`.
 pub fn hidden_backward(params: HiddenParams<'_>, width: usize, cache: HiddenCache<'_>, grad: &mut [f32], grads: HiddenGrads<'_>) {
     let HiddenCache { z, tanh, xhat, rstd } = cache;
-    let rows = grad.len() / width;
-    let chunk = chunk_rows(rows);
+    let chunk = REDUCTION_ROWS_PER_TASK;
     let ln = params.layer_norm.is_some();
     // Per chunk: partial sums of (bias, gamma, beta) gradients, reduced below.
     let partials: Vec<Vec<f32>> = grad
@@ -478,6 +482,39 @@ mod tests {
             matmul(&mut c, a_op, b_op, 2, 3, 2, true);
             assert_eq!(c, expected.map(|v| 2.0 * v));
         }
+    }
+
+    #[test]
+    fn backward_reductions_do_not_depend_on_the_thread_count() {
+        // 1000 rows, not a multiple of any chunk; GELU + LayerNorm so every partial sum is used.
+        let (rows, width) = (1000, 48);
+        let mut rng = 12345u32;
+        let mut next = move || {
+            rng = rng.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (rng >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        };
+        let z0: Vec<f32> = (0..rows * width).map(|_| next()).collect();
+        let upstream: Vec<f32> = (0..rows * width).map(|_| next()).collect();
+        let x: Vec<f32> = (0..rows * width).map(|_| next()).collect();
+        let (bias, gamma, beta) = (vec![0.1f32; width], vec![1.5f32; width], vec![-0.2f32; width]);
+        let params = HiddenParams { bias: &bias, activation: Activation::Gelu, layer_norm: Some((&gamma, &beta)) };
+        let on_threads = |threads: usize| {
+            rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| {
+                let (mut z, mut tanh, mut xhat, mut rstd) = (z0.clone(), vec![0.0; rows * width], vec![0.0; rows * width], vec![0.0; rows]);
+                let mut out = vec![0.0; rows * width];
+                hidden_forward(params, width, HiddenSaved { z: &mut z, tanh: &mut tanh, xhat: &mut xhat, rstd: &mut rstd }, &mut out);
+                let mut grad = upstream.clone();
+                let (mut db, mut dg, mut dbeta) = (vec![0.0; width], vec![0.0; width], vec![0.0; width]);
+                let cache = HiddenCache { z: &z, tanh: &tanh, xhat: &xhat, rstd: &rstd };
+                hidden_backward(params, width, cache, &mut grad, HiddenGrads { bias: &mut db, gamma: &mut dg, beta: &mut dbeta });
+                // The weight gradient: a reduction over the 1000 rows inside gemm.
+                let mut dw = vec![0.0; width * width];
+                matmul(&mut dw, Operand::transposed(&x), Operand::plain(&grad), width, rows, width, false);
+                (out, grad, db, dg, dbeta, dw)
+            })
+        };
+        assert_eq!(on_threads(1), on_threads(2));
+        assert_eq!(on_threads(1), on_threads(3));
     }
 
     #[test]
