@@ -522,7 +522,7 @@ pub struct CellResult {
     pub eval_seconds: f64,
     /// The cell's training run directory (checkpoints, logs).
     pub run_dir: String,
-    /// Git commit of the code that ran the cell, when known.
+    /// Git commit the binary that ran the cell was built from (`-dirty`: with edits), when known.
     pub commit: Option<String>,
 }
 

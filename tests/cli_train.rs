@@ -209,6 +209,12 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     let cell: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(both.join("cells/gcbc__random-antmaze-medium-v0@antmaze-medium-diverse-v0__seed0.json")).unwrap()).unwrap();
     assert_eq!(cell["per_task_success"].as_array().unwrap().len(), 4, "4 episodes over 4 of the 50 random pairs: {cell}");
+    // The cell names the commit the binary was built from (the checkout's HEAD here).
+    let head = Command::new("git").args(["rev-parse", "--short", "HEAD"]).current_dir(env!("CARGO_MANIFEST_DIR")).output().unwrap();
+    if head.status.success() {
+        let head = String::from_utf8_lossy(&head.stdout).trim().to_string();
+        assert!(cell["commit"].as_str().is_some_and(|c| c == head || c == format!("{head}-dirty")), "{} vs HEAD {head}", cell["commit"]);
+    }
 }
 
 /// A U-shaped maze: S and G are 8 m apart with a wall between them, the path is 6 cells.

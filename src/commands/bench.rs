@@ -218,8 +218,7 @@ fn run_jobs(plan: &Plan, shard: Shard, jobs: usize, out: &Path, registry: &Regis
     finish(out, shard)
 }
 
-/// The commit the binary runs from, when run inside a git checkout.
+/// The commit this binary was built from (`build.rs`), `-dirty` when its sources had edits.
 fn git_commit() -> Option<String> {
-    let out = std::process::Command::new("git").args(["rev-parse", "--short", "HEAD"]).output().ok()?;
-    out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+    Some(env!("WAYMARK_BUILD_COMMIT")).filter(|c| !c.is_empty()).map(String::from)
 }
