@@ -310,6 +310,18 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     // Plans are sampled (temperature 0.9) from the evaluation's seeded RNG: the same again.
     let again = json(&waymark(&tmp.0, &["--maze-file", maze, "eval", run_s, "--json"]));
     assert_eq!(again["mean_final_distance"], eval["mean_final_distance"]);
+    // The appendix's closed loop on the same checkpoint, by overriding the inference settings;
+    // misspelt fields and wrong types are refused with the field named.
+    let set = |overrides: &[&str]| {
+        let mut args = vec!["--maze-file", maze, "eval", run_s, "--episodes", "4", "--json"];
+        args.extend(overrides.iter().flat_map(|o| ["--set", *o]));
+        waymark(&tmp.0, &args)
+    };
+    let replan = json(&set(&["inference.replan=on_unplanned_landmark", "inference.plan_samples=4"]));
+    assert_eq!(replan["overrides"].as_array().unwrap().len(), 2, "{replan}");
+    assert!(stderr(&set(&["inference.replann=never"])).contains("no field `replann` there; its fields are plan_samples, replan"));
+    assert!(stderr(&set(&["inference.plan_samples=many"])).contains("plan_samples"));
+    assert!(stderr(&set(&["type=hiql"])).contains("agent type"));
     let entities = read_recording(&record).unwrap();
     for e in ["/landmarks/map", "/landmarks/centres", "/episodes/0/events", "/episodes/0/subgoal"] {
         assert!(entities.contains_key(e), "{e} missing from {:?}", entities.keys());

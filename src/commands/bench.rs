@@ -121,7 +121,7 @@ pub fn run(args: BenchArgs, registry: &Registry, maze_files: &[PathBuf]) -> Resu
         let trained = train(&train_args, registry, true)?;
         let train_seconds = started.elapsed().as_secs_f64();
         let eval_env = (cell.eval_env() != cell.train_env()).then(|| cell.eval_env().to_string());
-        let eval_args = EvalArgs { run: run_dir.clone(), episodes: None, env: eval_env, seed: 0, temperature: 0.0, record: None, json: true };
+        let eval_args = EvalArgs { run: run_dir.clone(), episodes: None, env: eval_env, seed: 0, temperature: 0.0, record: None, overrides: Vec::new(), json: true };
         let (report, _) = evaluate(&eval_args, registry)?;
         let result = CellResult {
             agent: cell.agent.clone(),

@@ -15,7 +15,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use waymark::record::{task_counts, EpisodeTrace, Recorder};
-use waymark_agents::Agent;
+use waymark_agents::agent::config_from_json;
+use waymark_agents::{Agent, AgentConfig};
 use waymark_datasets::fsutil::write_atomic;
 use waymark_envs::rng::{derive_seed, rng_from_seed};
 use waymark_envs::maze::{MazeGrid, CELL_SIZE};
@@ -46,6 +47,12 @@ pub struct EvalArgs {
     /// Write the episodes to this rerun recording (over the maze).
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
+    /// Override a field of the run's agent config for this evaluation: a dotted path into the
+    /// config's JSON (`waymark agents NAME`) and a JSON value (a bare word is a string), e.g.
+    /// `--set inference.replan=on_unplanned_landmark --set inference.plan_samples=8`.
+    /// Repeatable. A field that changes a network's shape fails when the checkpoint loads.
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    pub overrides: Vec<String>,
     #[arg(long)]
     pub json: bool,
 }
@@ -68,6 +75,9 @@ pub struct EvalReport {
     pub mean_start_distance: f64,
     pub mean_final_distance: f64,
     pub seconds: f64,
+    /// The `--set` overrides the agent ran with, when any.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub overrides: Vec<String>,
 }
 
 pub fn run(args: EvalArgs, registry: &Registry) -> Result<()> {
@@ -98,9 +108,30 @@ pub fn run(args: EvalArgs, registry: &Registry) -> Result<()> {
     Ok(())
 }
 
+/// `config` with `overrides` applied (`PATH=VALUE`, see [`EvalArgs::overrides`]), checked by the
+/// config's own deserialisation (unknown fields and wrong types are errors).
+fn override_config(config: &dyn AgentConfig, overrides: &[String]) -> Result<Box<dyn AgentConfig>> {
+    let mut value = serde_json::to_value(config)?;
+    for spec in overrides {
+        let (path, raw) = spec.split_once('=').with_context(|| format!("--set {spec}: write PATH=VALUE, e.g. inference.plan_samples=8"))?;
+        anyhow::ensure!(path != "type", "--set {spec}: the agent type is the run's own; evaluate another run instead");
+        let mut slot = &mut value;
+        for key in path.split('.') {
+            let fields = slot.as_object_mut().with_context(|| format!("--set {spec}: `{key}` is inside a plain value, not a table"))?;
+            let known = fields.keys().cloned().collect::<Vec<_>>().join(", ");
+            slot = fields.get_mut(key).with_context(|| format!("--set {spec}: no field `{key}` there; its fields are {known}"))?;
+        }
+        *slot = serde_json::from_str(raw).unwrap_or_else(|_| serde_json::Value::String(raw.to_string()));
+    }
+    config_from_json(value).with_context(|| format!("--set {}", overrides.join(" --set ")))
+}
+
 /// Evaluates the run's last checkpoint; returns the report and the episode traces.
 pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec<EpisodeTrace>)> {
-    let run = RunFile::load(&args.run)?;
+    let mut run = RunFile::load(&args.run)?;
+    if !args.overrides.is_empty() {
+        run.agent = override_config(run.agent.as_ref(), &args.overrides)?;
+    }
     let env_id = args.env.clone().unwrap_or_else(|| run.env.clone());
     let spec = registry.spec(&env_id)?;
     let probe = spec.make().with_context(|| format!("cannot build {env_id}"))?;
@@ -134,6 +165,7 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
         mean_start_distance: mean(&|t| distance(t.start_xy, t.goal_xy)),
         mean_final_distance: mean(&|t| distance(*t.xy.last().expect("a trace has its start"), t.goal_xy)),
         seconds,
+        overrides: args.overrides.clone(),
     };
     write_atomic(&args.run.join("eval.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
     if let Some(path) = &args.record {
