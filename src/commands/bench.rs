@@ -62,9 +62,8 @@ pub struct BenchRunArgs {
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
     /// Train N runs at once, each in a child process with cores/N threads (unless
-    /// RAYON_NUM_THREADS is set). At batch 256 one run gains little from a second thread,
-    /// so N single-thread runs get more done (docs/results/baselines.md); the results are
-    /// bit-identical to a single process's.
+    /// RAYON_NUM_THREADS is set): for machines with more cores than one run uses well
+    /// (docs/results/baselines.md). The results are bit-identical to a single process's.
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub jobs: usize,
 }
