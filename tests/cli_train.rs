@@ -47,6 +47,7 @@ fn train_then_eval_with_recordings() {
     let rate = eval["success_rate"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&rate));
     assert!(run.join("eval.json").exists());
+    assert_eq!(eval["succeeded"]["episodes"].as_u64().unwrap() + eval["failed"]["episodes"].as_u64().unwrap(), 3, "{eval}");
     let entities = read_recording(&rrd).unwrap();
     for e in ["/episodes/0/path", "/episodes/2/torso", "/maze/walls", "/run/config"] {
         assert!(entities.contains_key(e), "{e} missing from {:?}", entities.keys());
@@ -204,6 +205,10 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let runs: Vec<_> = std::fs::read_dir(both.join("runs")).unwrap().map(|e| e.unwrap().file_name()).collect();
     assert_eq!(runs, ["gcbc__antmaze-medium-diverse-v0__seed0"]);
+    // Each evaluation keeps its own report in the run.
+    for report in ["eval.json", "eval@random-antmaze-medium-v0.json"] {
+        assert!(both.join("runs/gcbc__antmaze-medium-diverse-v0__seed0").join(report).exists(), "{report}");
+    }
     let table = std::fs::read_to_string(both.join("table.md")).unwrap();
     assert!(table.contains("| random-antmaze-medium-v0@antmaze-medium-diverse-v0 |") && table.contains("2/2 cells finished"), "{table}");
     let cell: serde_json::Value =
@@ -319,9 +324,18 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     };
     let replan = json(&set(&["inference.replan=on_unplanned_landmark", "inference.plan_samples=4"]));
     assert_eq!(replan["overrides"].as_array().unwrap().len(), 2, "{replan}");
+    // Its report goes beside the default one, not over it.
+    assert!(run.join("eval.set.json").exists() && run.join("eval.json").exists());
     assert!(stderr(&set(&["inference.replann=never"])).contains("no field `replann` there; its fields are plan_samples, replan"));
     assert!(stderr(&set(&["inference.plan_samples=many"])).contains("plan_samples"));
     assert!(stderr(&set(&["type=hiql"])).contains("agent type"));
+    // The report sums up the events of the failed and the successful episodes: every episode
+    // planned once (open loop).
+    let failed = &eval["failed"];
+    assert_eq!(failed["episodes"].as_u64().unwrap() + eval["succeeded"]["episodes"].as_u64().unwrap(), 20);
+    for outcome in [&eval["succeeded"], failed].into_iter().filter(|o| o["episodes"].as_u64() > Some(0)) {
+        assert_eq!(outcome["events"]["plan"]["mean_per_episode"], 1.0, "{outcome}");
+    }
     let entities = read_recording(&record).unwrap();
     for e in ["/landmarks/map", "/landmarks/centres", "/episodes/0/events", "/episodes/0/subgoal"] {
         assert!(entities.contains_key(e), "{e} missing from {:?}", entities.keys());

@@ -6,6 +6,7 @@
 //! Episodes run on a batch of envs stepped in parallel; the agent acts for all running envs in
 //! one batched forward pass per step.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -57,7 +58,7 @@ pub struct EvalArgs {
     pub json: bool,
 }
 
-/// What evaluation reports (also written to `RUN/eval.json`).
+/// What evaluation reports (also written into the run, see [`report_file`]).
 #[derive(Debug, Serialize)]
 pub struct EvalReport {
     pub run: PathBuf,
@@ -78,6 +79,87 @@ pub struct EvalReport {
     /// The `--set` overrides the agent ran with, when any.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub overrides: Vec<String>,
+    /// The successful and the failed episodes, with what the agent did in them.
+    pub succeeded: Outcome,
+    pub failed: Outcome,
+}
+
+/// A set of episodes (the successful or the failed ones) and the agent's events in them
+/// (QPHIL's `plan`, `reached`, `left_plan`, `pi_goal`): why episodes fail, without opening the
+/// recording.
+#[derive(Debug, Default, Serialize)]
+pub struct Outcome {
+    pub episodes: usize,
+    /// Mean distance (m) to the goal at the end; 0 when there are no such episodes.
+    pub mean_final_distance: f64,
+    /// Per event kind, how often it happened in these episodes.
+    pub events: BTreeMap<&'static str, EventCounts>,
+}
+
+#[derive(Debug, Default, Serialize)]
+pub struct EventCounts {
+    /// Episodes with at least one event of the kind.
+    pub episodes: usize,
+    /// Events of the kind per episode, over all the outcome's episodes.
+    pub mean_per_episode: f64,
+    /// Points per event (a plan's landmarks), over the events.
+    pub mean_points: f64,
+}
+
+impl Outcome {
+    fn of<'a>(traces: impl Iterator<Item = &'a EpisodeTrace>) -> Outcome {
+        let mut outcome = Outcome::default();
+        let mut points: BTreeMap<&'static str, (usize, usize)> = BTreeMap::new();
+        for trace in traces {
+            outcome.episodes += 1;
+            outcome.mean_final_distance += distance(*trace.xy.last().expect("a trace has its start"), trace.goal_xy);
+            let mut seen = BTreeSet::new();
+            for event in &trace.events {
+                let counts = outcome.events.entry(event.kind).or_default();
+                counts.mean_per_episode += 1.0;
+                if seen.insert(event.kind) {
+                    counts.episodes += 1;
+                }
+                let (events, total) = points.entry(event.kind).or_default();
+                *events += 1;
+                *total += event.points.len();
+            }
+        }
+        if outcome.episodes > 0 {
+            outcome.mean_final_distance /= outcome.episodes as f64;
+            for (kind, counts) in &mut outcome.events {
+                counts.mean_per_episode /= outcome.episodes as f64;
+                let (events, total) = points[kind];
+                counts.mean_points = total as f64 / events as f64;
+            }
+        }
+        outcome
+    }
+
+    /// One line: `43 failed, ending 10.7 m from the goal; pi_goal in 26 (1.0 each), ...`.
+    fn describe(&self, what: &str) -> String {
+        let mut line = format!("{} {what}, ending {:.1} m from the goal", self.episodes, self.mean_final_distance);
+        for (kind, c) in &self.events {
+            line += &format!("; {kind} in {} ({:.1} per episode", c.episodes, c.mean_per_episode);
+            if c.mean_points > 0.0 {
+                line += &format!(", {:.1} points each", c.mean_points);
+            }
+            line += ")";
+        }
+        line
+    }
+}
+
+fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// Where evaluation writes its report in the run directory: `eval.json` for the run's own env
+/// and config, `eval@ENV.json` on another env, with `.set` before `.json` under `--set`, so
+/// no evaluation overwrites another kind's report.
+pub fn report_file(run_env: &str, env: &str, overridden: bool) -> String {
+    let on = if env == run_env { String::new() } else { format!("@{env}") };
+    format!("eval{on}{}.json", if overridden { ".set" } else { "" })
 }
 
 pub fn run(args: EvalArgs, registry: &Registry) -> Result<()> {
@@ -100,6 +182,11 @@ pub fn run(args: EvalArgs, registry: &Registry) -> Result<()> {
         if report.per_task_success.len() > 1 {
             let tasks: Vec<String> = report.per_task_success.iter().enumerate().map(|(t, s)| format!("{t}:{:.0}%", 100.0 * s)).collect();
             println!("per task: {}", tasks.join(" "));
+        }
+        for (outcome, what) in [(&report.succeeded, "succeeded"), (&report.failed, "failed")] {
+            if outcome.episodes > 0 {
+                println!("{}", outcome.describe(what));
+            }
         }
         if let Some(path) = &args.record {
             println!("recording: {} (open with `rerun {}`)", path.display(), path.display());
@@ -150,7 +237,6 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
     let num_tasks = probe.num_tasks();
     let per_task_success = task_counts(&traces, num_tasks).into_iter().map(|(n, s)| s as f64 / n as f64).collect();
     let successes = traces.iter().filter(|t| t.success).count();
-    let distance = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
     let mean = |f: &dyn Fn(&EpisodeTrace) -> f64| traces.iter().map(f).sum::<f64>() / traces.len() as f64;
     let report = EvalReport {
         run: args.run.clone(),
@@ -166,8 +252,11 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
         mean_final_distance: mean(&|t| distance(*t.xy.last().expect("a trace has its start"), t.goal_xy)),
         seconds,
         overrides: args.overrides.clone(),
+        succeeded: Outcome::of(traces.iter().filter(|t| t.success)),
+        failed: Outcome::of(traces.iter().filter(|t| !t.success)),
     };
-    write_atomic(&args.run.join("eval.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    let file = report_file(&run.env, &report.env, !args.overrides.is_empty());
+    write_atomic(&args.run.join(file), serde_json::to_string_pretty(&report)?.as_bytes())?;
     if let Some(path) = &args.record {
         let spec_json = serde_json::to_string_pretty(&spec)?;
         let recorder = Recorder::create(path, "waymark-eval", &spec_json)?;
