@@ -5,11 +5,11 @@
 use std::path::Path;
 use std::process::Command;
 
-/// What the stamp depends on: where git keeps HEAD, and the sources whose edits make it dirty.
-const WATCHED: [&str; 12] = [
-    ".git/HEAD", ".git/index", ".git/refs/heads", ".git/packed-refs", "Cargo.toml", "Cargo.lock", "src", "envs", "datasets",
-    "agents", "baselines", "registry",
-];
+/// Where git keeps HEAD and the index: the stamp changes when they do.
+const GIT_STATE: [&str; 4] = [".git/HEAD", ".git/index", ".git/refs/heads", ".git/packed-refs"];
+
+/// The sources whose edits make the stamp `-dirty`.
+const SOURCES: [&str; 8] = ["Cargo.toml", "Cargo.lock", "src", "envs", "datasets", "agents", "baselines", "registry"];
 
 fn git(args: &[&str]) -> Option<String> {
     let out = Command::new("git").args(args).output().ok()?;
@@ -18,13 +18,12 @@ fn git(args: &[&str]) -> Option<String> {
 
 fn main() {
     // Only paths that exist: cargo reruns the script on every build for a missing one.
-    for path in WATCHED.iter().filter(|p| Path::new(p).exists()) {
+    for path in GIT_STATE.iter().chain(&SOURCES).filter(|p| Path::new(p).exists()) {
         println!("cargo:rerun-if-changed={path}");
     }
     let stamp = match git(&["rev-parse", "--short", "HEAD"]) {
         Some(commit) => {
-            let sources = &WATCHED[4..];
-            let status = git(&[&["status", "--porcelain", "--untracked-files=no", "--"][..], sources].concat());
+            let status = git(&[&["status", "--porcelain", "--untracked-files=no", "--"][..], &SOURCES].concat());
             if status.is_some_and(|s| !s.is_empty()) { format!("{commit}-dirty") } else { commit }
         }
         // Not a git checkout (a source archive): the cells say the commit is unknown.

@@ -12,7 +12,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 
-use waymark::matrix::{self, load_table, merge, parse_list, parse_seeds, write_cell, write_table, CellResult, Plan, Shard};
+use waymark::matrix::{self, load_table, merge, parse_list, parse_seeds, write_cell, write_table, CellResult, Plan, Shard, Table};
 use waymark_registry::Registry;
 
 use super::eval::{evaluate, EvalArgs};
@@ -72,11 +72,7 @@ pub struct BenchRunArgs {
 pub fn run(args: BenchArgs, registry: &Registry, maze_files: &[PathBuf]) -> Result<()> {
     if let Some(BenchCommand::Merge { dirs, out }) = args.command {
         let out = out.unwrap_or_else(|| dirs[0].clone());
-        let table = merge(&dirs, &out)?;
-        write_table(&out, &table)?;
-        print!("{}", table.to_markdown());
-        println!("wrote {}/table.{{md,csv,json}}", out.display());
-        return Ok(());
+        return write_and_print(&out, &merge(&dirs, &out)?);
     }
     let a = args.run;
     let (Some(agents), Some(envs), Some(out)) = (a.agents, a.envs, a.out) else {
@@ -155,13 +151,18 @@ pub fn run(args: BenchArgs, registry: &Registry, maze_files: &[PathBuf]) -> Resu
 fn finish(out: &Path, shard: Shard) -> Result<()> {
     let table = load_table(out)?;
     if shard.count == 1 {
-        write_table(out, &table)?;
-        print!("{}", table.to_markdown());
-        println!("wrote {}/table.{{md,csv,json}}", out.display());
+        write_and_print(out, &table)?;
     } else {
         let (done, total) = table.progress();
         println!("shard {shard} done; {done} of {total} cells finished; when all are, run `waymark bench merge {}`", out.display());
     }
+    Ok(())
+}
+
+fn write_and_print(out: &Path, table: &Table) -> Result<()> {
+    write_table(out, table)?;
+    print!("{}", table.to_markdown());
+    println!("wrote {}/table.{{md,csv,json}}", out.display());
     Ok(())
 }
 

@@ -108,29 +108,26 @@ pub struct EventCounts {
 
 impl Outcome {
     fn of<'a>(traces: impl Iterator<Item = &'a EpisodeTrace>) -> Outcome {
+        // Sums first (events and points per kind), divided into means at the end.
         let mut outcome = Outcome::default();
-        let mut points: BTreeMap<&'static str, (usize, usize)> = BTreeMap::new();
         for trace in traces {
             outcome.episodes += 1;
-            outcome.mean_final_distance += distance(*trace.xy.last().expect("a trace has its start"), trace.goal_xy);
+            outcome.mean_final_distance += final_distance(trace);
             let mut seen = BTreeSet::new();
             for event in &trace.events {
                 let counts = outcome.events.entry(event.kind).or_default();
                 counts.mean_per_episode += 1.0;
+                counts.mean_points += event.points.len() as f64;
                 if seen.insert(event.kind) {
                     counts.episodes += 1;
                 }
-                let (events, total) = points.entry(event.kind).or_default();
-                *events += 1;
-                *total += event.points.len();
             }
         }
         if outcome.episodes > 0 {
             outcome.mean_final_distance /= outcome.episodes as f64;
-            for (kind, counts) in &mut outcome.events {
+            for counts in outcome.events.values_mut() {
+                counts.mean_points /= counts.mean_per_episode;
                 counts.mean_per_episode /= outcome.episodes as f64;
-                let (events, total) = points[kind];
-                counts.mean_points = total as f64 / events as f64;
             }
         }
         outcome
@@ -154,10 +151,15 @@ fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
+/// How far from the goal an episode ended (m).
+fn final_distance(trace: &EpisodeTrace) -> f64 {
+    distance(*trace.xy.last().expect("a trace has its start"), trace.goal_xy)
+}
+
 /// Where evaluation writes its report in the run directory: `eval.json` for the run's own env
 /// and config, `eval@ENV.json` on another env, with `.set` before `.json` under `--set`, so
 /// no evaluation overwrites another kind's report.
-pub fn report_file(run_env: &str, env: &str, overridden: bool) -> String {
+fn report_file(run_env: &str, env: &str, overridden: bool) -> String {
     let on = if env == run_env { String::new() } else { format!("@{env}") };
     format!("eval{on}{}.json", if overridden { ".set" } else { "" })
 }
@@ -249,7 +251,7 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
         success_rate: successes as f64 / episodes as f64,
         per_task_success,
         mean_start_distance: mean(&|t| distance(t.start_xy, t.goal_xy)),
-        mean_final_distance: mean(&|t| distance(*t.xy.last().expect("a trace has its start"), t.goal_xy)),
+        mean_final_distance: mean(&final_distance),
         seconds,
         overrides: args.overrides.clone(),
         succeeded: Outcome::of(traces.iter().filter(|t| t.success)),
