@@ -308,19 +308,25 @@ impl Plan {
         cells
     }
 
-    /// The cells `shard` owns, in plan order (see [`Shard::owns`]). Shards are dealt training
-    /// runs, not cells: the position that decides is the cell's run's among the plan's distinct
-    /// runs, so every cell of one run (`ENV` and `EVAL@ENV`) is in one shard and no two shards
-    /// ever train the same run.
+    /// The cells `shard` owns (see [`Shard::owns`]). Shards are dealt training runs, not
+    /// cells: the position that decides is the cell's run's among the plan's distinct runs, so
+    /// every cell of one run (`ENV` and `EVAL@ENV`) is in one shard and no two shards ever
+    /// train the same run. The cells come run by run (runs in plan order, a run's cells in plan
+    /// order), so a run's evaluations follow its training and a bench stopped between runs
+    /// leaves no trained run with cells still to evaluate.
     pub fn shard_cells(&self, shard: Shard) -> Vec<Cell> {
         let mut runs: HashMap<String, usize> = HashMap::new();
-        self.cells()
+        let mut owned: Vec<(usize, Cell)> = self
+            .cells()
             .into_iter()
-            .filter(|cell| {
+            .map(|cell| {
                 let next = runs.len();
-                shard.owns(*runs.entry(cell.run_name()).or_insert(next))
+                (*runs.entry(cell.run_name()).or_insert(next), cell)
             })
-            .collect()
+            .filter(|(run, _)| shard.owns(*run))
+            .collect();
+        owned.sort_by_key(|(run, _)| *run); // stable: a run's cells keep their plan order
+        owned.into_iter().map(|(_, cell)| cell).collect()
     }
 
     /// Whether `cell` is one of this plan's cells.
@@ -1170,6 +1176,16 @@ mod tests {
             for cell in plan.cells() {
                 let owners: Vec<usize> = (0..count).filter(|&k| shards[k].iter().any(|c| c.run_name() == cell.run_name())).collect();
                 assert_eq!(owners.len(), 1, "{cell} with {count} shards: {owners:?}");
+            }
+            // Run by run: once a shard moves on from a run, none of its cells come later.
+            for shard in &shards {
+                let mut done: Vec<String> = Vec::new();
+                for cell in shard {
+                    if done.last() != Some(&cell.run_name()) {
+                        assert!(!done.contains(&cell.run_name()), "{cell} with {count} shards comes after its run's other cells");
+                        done.push(cell.run_name());
+                    }
+                }
             }
         }
         for bad in ["@antmaze-u-v0", "random-antmaze-u-v0@", "a@b@c", "a@a", "a b@c"] {
