@@ -190,24 +190,28 @@ fn run_jobs(plan: &Plan, shard: Shard, jobs: usize, out: &Path, registry: &Regis
             .arg(plan.seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(","))
             .args(["--preset", &plan.preset, "--shard", &sub.to_string(), "--out"])
             .arg(out)
-            .stdout(Stdio::piped());
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
         if std::env::var_os("RAYON_NUM_THREADS").is_none() {
             cmd.env("RAYON_NUM_THREADS", threads.to_string());
         }
         let mut child = cmd.spawn().with_context(|| format!("starting job {j} ({})", exe.display()))?;
+        // Each child's lines, prefixed with its job, as they come: results on stdout, progress
+        // and errors on stderr.
         let stdout = child.stdout.take().expect("stdout is piped");
-        // Each child's lines, prefixed with its job, as they come.
-        let echo = std::thread::spawn(move || {
-            for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
-                println!("[job {j}] {line}");
-            }
-        });
-        children.push((j, sub, child, echo));
+        let stderr = child.stderr.take().expect("stderr is piped");
+        let echoes = [
+            std::thread::spawn(move || echo_lines(stdout, j, |line| println!("{line}"))),
+            std::thread::spawn(move || echo_lines(stderr, j, |line| eprintln!("{line}"))),
+        ];
+        children.push((j, sub, child, echoes));
     }
     let mut failed = Vec::new();
-    for (j, sub, mut child, echo) in children {
+    for (j, sub, mut child, echoes) in children {
         let status = child.wait().with_context(|| format!("waiting for job {j}"))?;
-        let _ = echo.join();
+        for echo in echoes {
+            let _ = echo.join();
+        }
         if !status.success() {
             failed.push(format!("job {j} (shard {sub}): {status}"));
         }
@@ -216,6 +220,13 @@ fn run_jobs(plan: &Plan, shard: Shard, jobs: usize, out: &Path, registry: &Regis
         bail!("{} of {jobs} jobs failed (their errors are above; rerun to resume): {}", failed.len(), failed.join("; "));
     }
     finish(out, shard)
+}
+
+/// Writes each line of a job's output stream with `write`, prefixed `[job J]`.
+fn echo_lines(stream: impl std::io::Read, job: usize, write: impl Fn(&str)) {
+    for line in std::io::BufReader::new(stream).lines().map_while(Result::ok) {
+        write(&format!("[job {job}] {line}"));
+    }
 }
 
 /// The commit this binary was built from (`build.rs`), `-dirty` when its sources had edits.
