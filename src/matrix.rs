@@ -481,7 +481,8 @@ impl Shard {
         Ok(Some(Shard { index, count }))
     }
 
-    /// Whether the cell at position `i` of [`Plan::cells`] belongs to this shard.
+    /// Whether the run at position `i` among the plan's distinct runs belongs to this shard
+    /// (shards are dealt runs: [`Plan::shard_cells`]).
     pub fn owns(&self, i: usize) -> bool {
         i % self.count == self.index
     }
