@@ -374,11 +374,19 @@ impl Recorder {
             return Ok(());
         }
         let steps = |events: &[&AgentEvent]| TimeColumn::new_sequence(STEP_TIMELINE, events.iter().map(|e| e.step as i64).collect::<Vec<_>>());
-        let all: Vec<&AgentEvent> = events.iter().collect();
+        // One text row per step: rows logged at the same index shadow each other in rerun's
+        // dataframe queries, so the labels of a step's events are joined.
+        let mut texts: Vec<(i64, String)> = Vec::new();
+        for e in events {
+            match texts.last_mut() {
+                Some((step, text)) if *step == e.step as i64 => *text = format!("{text}; {}", e.label),
+                _ => texts.push((e.step as i64, e.label.clone())),
+            }
+        }
         self.stream.send_columns(
             format!("{root}/events"),
-            [steps(&all)],
-            TextLog::update_fields().with_many_text(all.iter().map(|e| e.label.clone())).columns_of_unit_batches()?,
+            [TimeColumn::new_sequence(STEP_TIMELINE, texts.iter().map(|t| t.0).collect::<Vec<_>>())],
+            TextLog::update_fields().with_many_text(texts.into_iter().map(|t| t.1)).columns_of_unit_batches()?,
         )?;
         let mut kinds: Vec<&str> = events.iter().map(|e| e.kind).collect();
         kinds.sort_unstable();

@@ -29,6 +29,7 @@ fn straight_episode(index: usize, points: usize, action_dim: usize) -> EpisodeTr
         values: (1..points).map(|k| k as f64 - points as f64).collect(),
         events: vec![
             AgentEvent { step: 0, kind: "plan", label: "plan [1, 2]".into(), points: vec![[4.0, 0.0], [8.0, 0.0]] },
+            AgentEvent { step: 0, kind: "plan_misses_goal", label: "plan ends in landmark 2, the goal is in landmark 3".into(), points: vec![[8.0, 0.0]] },
             AgentEvent { step: 3, kind: "reached", label: "reached landmark 1".into(), points: vec![[4.0, 0.0]] },
         ],
         success: index.is_multiple_of(2),
@@ -95,9 +96,11 @@ fn recording_holds_maze_spec_and_episode() {
         assert_eq!(series.rows, step_rows + static_rows, "{name}");
     }
     has("/episodes/0/action", "SeriesLines");
-    // The agent's events on the step timeline: text lines, a plan's path, a reached landmark.
+    // The agent's events on the step timeline: text lines (one per step: the two events of
+    // step 0 share a line), a plan's path, a reached landmark.
     has("/episodes/0/events", "TextLog");
     assert_eq!(entity("/episodes/0/events").rows, 2);
+    has("/episodes/0/plan_misses_goal", "Points3D");
     has("/episodes/0/plan", "LineStrips3D");
     has("/episodes/0/reached", "Points3D");
     assert_eq!(entity("/episodes/0/plan").timelines, ["step".to_string()].into());

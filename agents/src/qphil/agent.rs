@@ -470,6 +470,31 @@ impl Qphil {
     }
 }
 
+/// An episode's plan events as the recordings draw them, at the landmarks' decoded positions
+/// `landmark_xy`. A plan that stops short of the goal's landmark gets a `plan_misses_goal`
+/// event of its own: it leaves `pi_goal` the rest of the way, which in a large maze is the
+/// failure to look for first.
+fn recorded_events(plan_events: &[PlanEvent], goal: Token, landmark_xy: &[[f32; 2]]) -> Vec<AgentEvent> {
+    let at = |t: &Token| landmark_xy[*t as usize];
+    let mut events = Vec::new();
+    for e in plan_events {
+        match e {
+            PlanEvent::Planned { step, plan, from } => {
+                events.push(AgentEvent { step: *step, kind: "plan", label: format!("plan {plan:?} to goal landmark {goal}"), points: plan.iter().map(at).collect() });
+                let end = plan.last().unwrap_or(from);
+                if *end != goal {
+                    let label = format!("plan ends in landmark {end}, the goal is in landmark {goal}");
+                    events.push(AgentEvent { step: *step, kind: "plan_misses_goal", label, points: vec![at(end)] });
+                }
+            }
+            PlanEvent::Reached { step, landmark } => events.push(AgentEvent { step: *step, kind: "reached", label: format!("reached landmark {landmark}"), points: vec![at(landmark)] }),
+            PlanEvent::LeftPlan { step, landmark } => events.push(AgentEvent { step: *step, kind: "left_plan", label: format!("entered unplanned landmark {landmark}"), points: vec![at(landmark)] }),
+            PlanEvent::SwitchedToGoal { step } => events.push(AgentEvent { step: *step, kind: "pi_goal", label: "plan consumed: pi_goal".into(), points: Vec::new() }),
+        }
+    }
+    events
+}
+
 impl Agent for Qphil {
     fn prepare(&mut self, data: &Dataset, validation: Option<&Dataset>, seed: u64, progress: &dyn Fn(&str)) -> Result<Vec<(String, Metrics)>, AgentError> {
         let xy = xy_rows(data);
@@ -557,17 +582,7 @@ impl Agent for Qphil {
     fn episode_events(&self, slot: usize) -> Vec<AgentEvent> {
         let episodes = self.episodes.lock().expect("episode lock");
         let Some(follower) = episodes.get(&slot) else { return Vec::new() };
-        let at = |t: &Token| self.landmark_xy[*t as usize];
-        follower
-            .events()
-            .iter()
-            .map(|e| match e {
-                PlanEvent::Planned { step, plan } => AgentEvent { step: *step, kind: "plan", label: format!("plan {plan:?}"), points: plan.iter().map(at).collect() },
-                PlanEvent::Reached { step, landmark } => AgentEvent { step: *step, kind: "reached", label: format!("reached landmark {landmark}"), points: vec![at(landmark)] },
-                PlanEvent::LeftPlan { step, landmark } => AgentEvent { step: *step, kind: "left_plan", label: format!("entered unplanned landmark {landmark}"), points: vec![at(landmark)] },
-                PlanEvent::SwitchedToGoal { step } => AgentEvent { step: *step, kind: "pi_goal", label: "plan consumed: pi_goal".into(), points: Vec::new() },
-            })
-            .collect()
+        recorded_events(follower.events(), follower.goal(), &self.landmark_xy)
     }
 
     fn landmark_map(&self, xy: &[f32]) -> Result<Option<LandmarkMap>, AgentError> {
@@ -630,6 +645,24 @@ mod tests {
         assert_eq!((json["name"].as_str(), json["stitching"].as_bool()), (Some("qphil-noaug"), Some(false)));
         assert_eq!(json["tokenizer"]["codebook_size"], 48);
         assert_eq!(json["goal"]["expectile"], 0.7);
+    }
+
+    #[test]
+    fn plans_that_stop_short_of_the_goal_landmark_are_flagged() {
+        let xy: Vec<[f32; 2]> = (0..6).map(|t| [t as f32, 0.0]).collect();
+        let plan_events = [
+            PlanEvent::Planned { step: 0, plan: vec![1, 2, 5], from: 0 },
+            PlanEvent::Reached { step: 9, landmark: 1 },
+            PlanEvent::Planned { step: 20, plan: vec![3], from: 1 },
+            PlanEvent::Planned { step: 30, plan: vec![], from: 5 },
+            PlanEvent::Planned { step: 40, plan: vec![], from: 4 },
+        ];
+        let events = recorded_events(&plan_events, 5, &xy);
+        let misses: Vec<(usize, [f32; 2])> = events.iter().filter(|e| e.kind == "plan_misses_goal").map(|e| (e.step, e.points[0])).collect();
+        // The plan ending at 3 and the empty plan from 4 miss; the others end in landmark 5.
+        assert_eq!(misses, vec![(20, [3.0, 0.0]), (40, [4.0, 0.0])]);
+        assert_eq!(events.iter().filter(|e| e.kind == "plan").count(), 4);
+        assert_eq!(events[0].label, "plan [1, 2, 5] to goal landmark 5");
     }
 
     #[test]

@@ -52,8 +52,8 @@ pub enum Control {
 /// Something that happened in an episode, for recordings.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum PlanEvent {
-    /// A plan (first or re-plan) from the history's last landmark.
-    Planned { step: usize, plan: Vec<Token> },
+    /// A plan (first or re-plan) from the history's last landmark, `from`.
+    Planned { step: usize, plan: Vec<Token>, from: Token },
     /// The plan's next landmark was reached.
     Reached { step: usize, landmark: Token },
     /// A landmark off the plan was entered (replanning follows when enabled).
@@ -101,7 +101,8 @@ impl PlanFollower {
 
     /// Installs a plan (the landmarks after the history's last one).
     pub fn set_plan(&mut self, plan: Vec<Token>) {
-        self.events.push(PlanEvent::Planned { step: self.step, plan: plan.clone() });
+        let from = *self.history.last().expect("the history starts with the start landmark");
+        self.events.push(PlanEvent::Planned { step: self.step, plan: plan.clone(), from });
         self.plan = plan.into();
         self.needs_plan = false;
         self.pop_reached();
