@@ -124,6 +124,9 @@ fn a_killed_run_resumes_to_the_same_result() {
     let from = resumed["resumed_from"].as_u64().unwrap();
     assert!((100..1500).contains(&from), "resumed from {from}");
     assert_eq!(resumed["steps"], 1500);
+    // The run's training time counts the killed call's time up to its checkpoint too.
+    let (this_call, total) = (resumed["seconds"].as_f64().unwrap(), resumed["total_seconds"].as_f64().unwrap());
+    assert!(total > this_call && this_call > 0.0, "total {total} s, this call {this_call} s");
     // Batches depend only on (seed, step) and the optimiser state is checkpointed, so the
     // resumed run ends bit-identical to the uninterrupted one.
     let last = "checkpoints/step-000001500.safetensors";

@@ -7,7 +7,6 @@
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
@@ -112,9 +111,10 @@ pub fn run(args: BenchArgs, registry: &Registry, maze_files: &[PathBuf]) -> Resu
             out: run_dir.clone(),
             json: true,
         };
-        let started = Instant::now();
         let trained = train(&train_args, registry, true)?;
-        let train_seconds = started.elapsed().as_secs_f64();
+        // The run's own total: an EVAL@TRAIN cell, or a run resumed across sessions, reports
+        // the training it rests on, not the seconds this bench spent loading it.
+        let train_seconds = trained.total_seconds;
         let eval_env = (cell.eval_env() != cell.train_env()).then(|| cell.eval_env().to_string());
         let eval_args = EvalArgs { run: run_dir.clone(), episodes: None, env: eval_env, seed: 0, temperature: 0.0, record: None, overrides: Vec::new(), json: true };
         let (report, _) = evaluate(&eval_args, registry)?;

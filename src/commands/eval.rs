@@ -228,7 +228,8 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
     let action_dim = probe.action_space().dim();
     let ctx = waymark_agents::AgentContext { obs_dim, goal_dim: obs_dim, action_dim, seed: 0, maze: Some(maze_facts(probe.grid())) };
     // A checkpoint for other dimensions fails to load with the mismatching tensor named.
-    let (agent, step) = load_agent(&run, &args.run, &ctx)?;
+    let (agent, restored) = load_agent(&run, &args.run, &ctx)?;
+    let step = restored.step;
     anyhow::ensure!(step > 0, "{} has no checkpoint yet: train it first", args.run.display());
     let episodes = args.episodes.unwrap_or(run.preset.eval_episodes);
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");

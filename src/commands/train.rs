@@ -86,7 +86,11 @@ pub struct TrainReport {
     pub steps: u64,
     /// The step training resumed from (0 for a fresh run).
     pub resumed_from: u64,
+    /// Wall-clock seconds of this call's stages and updates.
     pub seconds: f64,
+    /// Wall-clock seconds of the run's training over all the calls that trained it, as its
+    /// checkpoints record them (a checkpoint written before they did counts 0 s).
+    pub total_seconds: f64,
     pub steps_per_second: f64,
     pub final_metrics: BTreeMap<String, f64>,
     pub final_validation: BTreeMap<String, f64>,
@@ -202,19 +206,35 @@ pub fn checkpoints(run: &Path) -> Result<Vec<u64>> {
     Ok(steps)
 }
 
-/// The agent of `run` with the state of its last checkpoint, and that checkpoint's step.
-pub fn load_agent(run: &RunFile, dir: &Path, ctx: &AgentContext) -> Result<(Box<dyn Agent>, u64)> {
+/// Where a restored agent stands: the step of its checkpoint and the training seconds up to it.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Restored {
+    pub step: u64,
+    pub seconds: f64,
+}
+
+/// The agent of `run` with the state of its last checkpoint, and where that checkpoint stands.
+pub fn load_agent(run: &RunFile, dir: &Path, ctx: &AgentContext) -> Result<(Box<dyn Agent>, Restored)> {
     let mut agent = run.agent.build(ctx)?;
-    let Some(&step) = checkpoints(dir)?.last() else { return Ok((agent, 0)) };
+    let Some(&step) = checkpoints(dir)?.last() else { return Ok((agent, Restored::default())) };
     let (tensors, meta) = checkpoint::load(&checkpoint_path(dir, step))?;
     agent.load_state(&tensors).with_context(|| format!("restoring checkpoint step {step} of {}", dir.display()))?;
     let stored: u64 = meta.get("step").and_then(|s| s.parse().ok()).context("checkpoint without a step")?;
     anyhow::ensure!(stored == step, "checkpoint file step-{step} says it is step {stored}");
-    Ok((agent, step))
+    let seconds = match meta.get("seconds") {
+        Some(s) => s.parse().ok().filter(|s: &f64| s.is_finite() && *s >= 0.0).with_context(|| format!("checkpoint step-{step} has training time {s:?}"))?,
+        None => 0.0,
+    };
+    Ok((agent, Restored { step, seconds }))
 }
 
-fn save_checkpoint(dir: &Path, agent: &dyn Agent, name: &str, step: u64) -> Result<()> {
-    let meta = HashMap::from([("step".to_string(), step.to_string()), ("agent".to_string(), name.to_string())]);
+/// Writes the checkpoint of `step`; `seconds` is the run's training time up to it.
+fn save_checkpoint(dir: &Path, agent: &dyn Agent, name: &str, step: u64, seconds: f64) -> Result<()> {
+    let meta = HashMap::from([
+        ("step".to_string(), step.to_string()),
+        ("agent".to_string(), name.to_string()),
+        ("seconds".to_string(), format!("{seconds:.3}")),
+    ]);
     checkpoint::save(&checkpoint_path(dir, step), &agent.state()?, &meta)?;
     // Keep the last two: the newest, and one more in case the newest is on a failing disk.
     let steps = checkpoints(dir)?;
@@ -279,7 +299,10 @@ pub fn train(args: &TrainArgs, registry: &Registry, show_progress: bool) -> Resu
     let spec = registry.spec(&run.env)?;
     let ctx = agent_context(&train_data, &spec.config.maze.grid, run.seed);
     let resumed = !checkpoints(dir)?.is_empty();
-    let (mut agent, start_step) = load_agent(&run, dir, &ctx)?;
+    let (mut agent, restored) = load_agent(&run, dir, &ctx)?;
+    let start_step = restored.step;
+    let started = Instant::now();
+    let run_seconds = || restored.seconds + started.elapsed().as_secs_f64();
     let sampler = GoalSampler::new(&train_data, run.agent.sampler()).map_err(anyhow::Error::msg)?;
     let val_sampler = GoalSampler::new(&val_data, run.agent.sampler()).map_err(anyhow::Error::msg)?;
     let preset = &run.preset;
@@ -305,7 +328,7 @@ pub fn train(args: &TrainArgs, registry: &Registry, show_progress: bool) -> Resu
         metrics_file.flush()?;
         // The fitted stages are kept even if the run is killed before its first update
         // checkpoint.
-        save_checkpoint(dir, agent.as_ref(), run.agent.name(), start_step)?;
+        save_checkpoint(dir, agent.as_ref(), run.agent.name(), start_step, run_seconds())?;
     }
     let batch_seed = derive_seed(run.seed, 1);
     let val_seed = derive_seed(run.seed, 2);
@@ -318,7 +341,7 @@ pub fn train(args: &TrainArgs, registry: &Registry, show_progress: bool) -> Resu
     let mut batch = GoalBatch::default();
     let mut sums: BTreeMap<String, f64> = BTreeMap::new();
     let mut count = 0u64;
-    let started = Instant::now();
+    let updates_started = Instant::now();
     let mut interval_start = Instant::now();
     let mut last_train = BTreeMap::new();
     let mut last_val = BTreeMap::new();
@@ -353,11 +376,12 @@ pub fn train(args: &TrainArgs, registry: &Registry, show_progress: bool) -> Resu
         }
         if done % preset.checkpoint_every == 0 || done == preset.train_steps {
             metrics_file.flush()?;
-            save_checkpoint(dir, agent.as_ref(), run.agent.name(), done)?;
+            save_checkpoint(dir, agent.as_ref(), run.agent.name(), done, run_seconds())?;
         }
     }
     bar.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();
+    let update_seconds = updates_started.elapsed().as_secs_f64();
     let trained = preset.train_steps.saturating_sub(start_step);
     let spec_json = serde_json::to_string_pretty(&registry.spec(&run.env)?)?;
     write_curves(dir, &run, &spec_json, &rows)?;
@@ -368,7 +392,8 @@ pub fn train(args: &TrainArgs, registry: &Registry, show_progress: bool) -> Resu
         steps: preset.train_steps,
         resumed_from: start_step,
         seconds,
-        steps_per_second: if seconds > 0.0 { trained as f64 / seconds } else { 0.0 },
+        total_seconds: run_seconds(),
+        steps_per_second: if update_seconds > 0.0 { trained as f64 / update_seconds } else { 0.0 },
         final_metrics: last_train,
         final_validation: last_val,
     })
