@@ -524,7 +524,7 @@ pub struct CellResult {
     /// Number of gradient steps trained.
     pub train_steps: usize,
     /// Wall-clock seconds of the run's training, summed over the sessions that trained it (as
-    /// its checkpoints record them since cef9606's successor; cells of earlier runs that a
+    /// its checkpoints record them since 813e0d1; cells of earlier runs that a
     /// bench only resumed or re-evaluated hold the seconds that bench spent loading the run).
     pub train_seconds: f64,
     /// Wall-clock seconds of evaluation.

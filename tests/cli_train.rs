@@ -327,8 +327,9 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     };
     let replan = json(&set(&["inference.replan=on_unplanned_landmark", "inference.plan_samples=4"]));
     assert_eq!(replan["overrides"].as_array().unwrap().len(), 2, "{replan}");
-    // Its report goes beside the default one, not over it.
-    assert!(run.join("eval.set.json").exists() && run.join("eval.json").exists());
+    // Its report goes beside the default one, not over it, and names the 4 episodes that
+    // depart from the preset's 20.
+    assert!(run.join("eval.set.e4.json").exists() && run.join("eval.json").exists());
     assert!(stderr(&set(&["inference.replann=never"])).contains("no field `replann` there; its fields are plan_samples, replan"));
     assert!(stderr(&set(&["inference.plan_samples=many"])).contains("plan_samples"));
     assert!(stderr(&set(&["type=hiql"])).contains("agent type"));

@@ -156,12 +156,39 @@ fn final_distance(trace: &EpisodeTrace) -> f64 {
     distance(*trace.xy.last().expect("a trace has its start"), trace.goal_xy)
 }
 
-/// Where evaluation writes its report in the run directory: `eval.json` for the run's own env
-/// and config, `eval@ENV.json` on another env, with `.set` before `.json` under `--set`, so
-/// no evaluation overwrites another kind's report.
-fn report_file(run_env: &str, env: &str, overridden: bool) -> String {
-    let on = if env == run_env { String::new() } else { format!("@{env}") };
-    format!("eval{on}{}.json", if overridden { ".set" } else { "" })
+/// How an evaluation departs from the run's own protocol, which names its report.
+struct ReportKey<'a> {
+    run_env: &'a str,
+    env: &'a str,
+    overridden: bool,
+    /// `Some(n)` when the episode count differs from the preset's.
+    episodes: Option<usize>,
+    seed: u64,
+    temperature: f64,
+}
+
+/// Where evaluation writes its report in the run directory: `eval.json` for the run's own env,
+/// config and protocol; `eval@ENV.json` on another env; then `.set` under `--set`, `.eN` for
+/// another episode count, `.seedS` and `.tT` for another seed or temperature, so a quick
+/// 5-episode look never overwrites the full report.
+fn report_file(key: &ReportKey) -> String {
+    let mut name = String::from("eval");
+    if key.env != key.run_env {
+        name += &format!("@{}", key.env);
+    }
+    if key.overridden {
+        name += ".set";
+    }
+    if let Some(n) = key.episodes {
+        name += &format!(".e{n}");
+    }
+    if key.seed != 0 {
+        name += &format!(".seed{}", key.seed);
+    }
+    if key.temperature != 0.0 {
+        name += &format!(".t{}", key.temperature);
+    }
+    name + ".json"
 }
 
 pub fn run(args: EvalArgs, registry: &Registry) -> Result<()> {
@@ -258,7 +285,14 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
         succeeded: Outcome::of(traces.iter().filter(|t| t.success)),
         failed: Outcome::of(traces.iter().filter(|t| !t.success)),
     };
-    let file = report_file(&run.env, &report.env, !args.overrides.is_empty());
+    let file = report_file(&ReportKey {
+        run_env: &run.env,
+        env: &report.env,
+        overridden: !args.overrides.is_empty(),
+        episodes: (episodes != run.preset.eval_episodes).then_some(episodes),
+        seed: args.seed,
+        temperature: args.temperature,
+    });
     write_atomic(&args.run.join(file), serde_json::to_string_pretty(&report)?.as_bytes())?;
     if let Some(path) = &args.record {
         let spec_json = serde_json::to_string_pretty(&spec)?;
@@ -381,4 +415,19 @@ pub fn run_episodes(spec: &EnvSpec, agent: &dyn Agent, episodes: usize, seed: u6
     }
     finished.sort_by_key(|t| t.index);
     Ok(finished)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_departure_from_the_protocol_names_its_own_report() {
+        let protocol = ReportKey { run_env: "a-v0", env: "a-v0", overridden: false, episodes: None, seed: 0, temperature: 0.0 };
+        assert_eq!(report_file(&protocol), "eval.json");
+        assert_eq!(report_file(&ReportKey { env: "random-a-v0", ..protocol }), "eval@random-a-v0.json");
+        let quick = ReportKey { overridden: true, episodes: Some(5), ..protocol };
+        assert_eq!(report_file(&quick), "eval.set.e5.json");
+        assert_eq!(report_file(&ReportKey { seed: 3, temperature: 1.0, ..protocol }), "eval.seed3.t1.json");
+    }
 }
