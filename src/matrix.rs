@@ -672,16 +672,14 @@ pub struct TableEntry {
 }
 
 impl TableEntry {
-    /// The Markdown text of the entry: `52.3 ± 4.1`, with `(n/planned)` appended when seeds are
-    /// missing (`52.3 ± 4.1 (2/3)`), and [`MISSING`] when none is finished.
+    /// The Markdown text of the entry: `52.3 ± 4.1`, the mean alone for one seed (a sample std
+    /// of one value says nothing), with `(n/planned)` appended when seeds are missing
+    /// (`52.3 ± 4.1 (2/3)`), and [`MISSING`] when none is finished.
     pub fn render(&self) -> String {
-        match (self.mean, self.std) {
-            (Some(mean), Some(std)) if self.n < self.planned => {
-                format!("{mean:.1} ± {std:.1} ({}/{})", self.n, self.planned)
-            }
-            (Some(mean), Some(std)) => format!("{mean:.1} ± {std:.1}"),
-            _ => MISSING.to_string(),
-        }
+        let (Some(mean), Some(std)) = (self.mean, self.std) else { return MISSING.to_string() };
+        let spread = if self.n > 1 { format!(" ± {std:.1}") } else { String::new() };
+        let missing = if self.n < self.planned { format!(" ({}/{})", self.n, self.planned) } else { String::new() };
+        format!("{mean:.1}{spread}{missing}")
     }
 }
 
@@ -789,9 +787,10 @@ impl Table {
         }
         let (done, planned) = self.progress();
         md.push_str(&format!(
-            "\nSuccess rate (%), mean ± sample std over {} seeds, preset `{}`; {done}/{planned} cells finished. \
+            "\nSuccess rate (%), mean ± sample std over {} seed{}, preset `{}`; {done}/{planned} cells finished. \
              `(n/{})`: only n seeds finished; {MISSING}: none.\n",
             self.seeds.len(),
+            if self.seeds.len() == 1 { "" } else { "s" },
             self.preset,
             self.seeds.len()
         ));
@@ -1103,7 +1102,7 @@ mod tests {
             // hiql on medium: two seeds, 80 %, 90 %: 85.0 ± 7.07 (2/3).
             result("hiql", "antmaze-medium-diverse-v0", 0, 0.8),
             result("hiql", "antmaze-medium-diverse-v0", 2, 0.9),
-            // gcbc on large: one seed, 12.34 %: 12.3 ± 0.0 (1/3); hiql on large: none.
+            // gcbc on large: one seed, 12.34 %: 12.3 (1/3), no std; hiql on large: none.
             result("gcbc", "antmaze-large-diverse-v0", 1, 0.1234),
         ];
         Table::new(&p, &results).unwrap()
@@ -1131,7 +1130,7 @@ mod tests {
         assert_eq!(lines[0], "| env | gcbc | hiql |");
         assert_eq!(lines[1], "|---|---|---|");
         assert_eq!(lines[2], "| antmaze-medium-diverse-v0 | 60.0 ± 10.0 | 85.0 ± 7.1 (2/3) |");
-        assert_eq!(lines[3], "| antmaze-large-diverse-v0 | 12.3 ± 0.0 (1/3) | – |");
+        assert_eq!(lines[3], "| antmaze-large-diverse-v0 | 12.3 (1/3) | – |");
         assert_eq!(lines[4], "");
         assert!(lines[5].contains("over 3 seeds") && lines[5].contains("preset `quick`") && lines[5].contains("6/12"));
     }
@@ -1272,7 +1271,7 @@ mod tests {
         assert_eq!(read_cells(&out).unwrap().len(), 7);
         assert_eq!(table, Table::new(&p, &all[..7]).unwrap());
         assert_eq!(table.progress(), (7, 8));
-        assert_eq!(table.entry("l", "hiql").unwrap().render(), "60.0 ± 0.0 (1/2)");
+        assert_eq!(table.entry("l", "hiql").unwrap().render(), "60.0 (1/2)");
         assert_eq!(table.entry("m", "gcbc").unwrap().render(), "5.0 ± 7.1");
 
         write_table(&out, &table).unwrap();
@@ -1323,7 +1322,7 @@ mod tests {
     fn table_leaves_out_unplanned_cells() {
         let p = plan(&["gcbc"], &["m"], &[0]);
         let t = Table::new(&p, &[result("gcbc", "m", 0, 1.0), result("gcbc", "m", 9, 0.0), result("hiql", "m", 0, 0.0)]).unwrap();
-        assert_eq!(t.entry("m", "gcbc").unwrap().render(), "100.0 ± 0.0");
+        assert_eq!(t.entry("m", "gcbc").unwrap().render(), "100.0");
         assert_eq!(t.unplanned.len(), 2);
         assert!(t.is_complete());
     }
