@@ -46,7 +46,8 @@ fn train_then_eval_with_recordings() {
     assert_eq!(eval["checkpoint_step"], 300);
     let rate = eval["success_rate"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&rate));
-    assert!(run.join("eval.json").exists());
+    // 3 episodes, not the preset's 4: the report names them and leaves eval.json to the protocol.
+    assert!(run.join("eval.e3.json").exists() && !run.join("eval.json").exists());
     assert_eq!(eval["succeeded"]["episodes"].as_u64().unwrap() + eval["failed"]["episodes"].as_u64().unwrap(), 3, "{eval}");
     let entities = read_recording(&rrd).unwrap();
     for e in ["/episodes/0/path", "/episodes/2/torso", "/maze/walls", "/run/config"] {
