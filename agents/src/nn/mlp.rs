@@ -117,6 +117,12 @@ pub struct Mlp {
 #[derive(Clone, Debug, Default)]
 struct BufferPool(Arc<Mutex<Vec<Vec<f32>>>>);
 
+/// The most buffers a pool keeps: a pass of the deepest MLP here holds about 20 at once. The
+/// backward pass gives back one buffer it did not take (the output gradient), so an unbounded
+/// pool grew by one buffer per backward pass, and `take`'s scan over it slowed every update
+/// (QPHIL: 154 -> 53 steps/s over 50k updates, 30 kB more memory per update).
+const MAX_POOLED: usize = 64;
+
 impl BufferPool {
     /// A buffer of `len` values whose contents are unspecified (callers overwrite them).
     fn take(&self, len: usize) -> Vec<f32> {
@@ -136,6 +142,12 @@ impl BufferPool {
     fn give(&self, buffers: impl IntoIterator<Item = Vec<f32>>) {
         let mut free = self.0.lock().expect("buffer pool lock");
         free.extend(buffers.into_iter().filter(|b| b.capacity() > 0));
+        free.truncate(MAX_POOLED);
+    }
+
+    #[cfg(test)]
+    fn len(&self) -> usize {
+        self.0.lock().expect("buffer pool lock").len()
     }
 }
 
@@ -425,6 +437,21 @@ mod tests {
         step(&b);
         mlp.forward_detached(b.as_tensor()).unwrap();
         assert_eq!(step(&a), first, "a pass after other passes reads no stale buffer");
+    }
+
+    #[test]
+    fn the_buffer_pool_stays_bounded_over_many_updates() {
+        let mlp = Mlp::new(spec(Activation::Gelu, true), &mut rng_from_seed(5)).unwrap();
+        let x = Tensor::from_vec((0..8 * 5).map(|i| (i % 7) as f32 - 3.0).collect::<Vec<_>>(), (8, 5), &Device::Cpu).unwrap();
+        let mut sizes = Vec::new();
+        for _ in 0..200 {
+            mlp.forward(&x).unwrap().sqr().unwrap().mean_all().unwrap().backward().unwrap();
+            sizes.push(mlp.pool.len());
+        }
+        // A backward pass gives back the output gradient it never took; unbounded, the pool
+        // held one more buffer per pass (200 here).
+        assert!(sizes.iter().all(|&n| n <= MAX_POOLED), "pool sizes {:?}", &sizes[sizes.len() - 5..]);
+        assert_eq!(sizes[199], sizes[100], "the pool reaches a steady size");
     }
 
     #[test]
