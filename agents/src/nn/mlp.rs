@@ -117,10 +117,10 @@ pub struct Mlp {
 #[derive(Clone, Debug, Default)]
 struct BufferPool(Arc<Mutex<Vec<Vec<f32>>>>);
 
-/// The most buffers a pool keeps: a pass of the deepest MLP here holds about 20 at once. The
-/// backward pass gives back one buffer it did not take (the output gradient), so an unbounded
-/// pool grew by one buffer per backward pass, and `take`'s scan over it slowed every update
-/// (QPHIL: 154 -> 53 steps/s over 50k updates, 30 kB more memory per update).
+/// The most buffers a pool keeps: a pass of the deepest MLP here holds about 20 at once. Passes
+/// give back only what they took; the bound guards `take`'s scan should one ever not. (The
+/// backward pass once gave back candle's output-gradient buffer too: the pool grew by one
+/// buffer per pass, and QPHIL slowed from 154 to 53 steps/s over 50k updates.)
 const MAX_POOLED: usize = 64;
 
 impl BufferPool {
@@ -302,7 +302,11 @@ impl CustomOp2 for MlpOp {
         let saved = self.saved.lock().expect("MLP cache lock").take();
         let Some(saved) = saved else { candle_core::bail!("MLP backward without a recorded forward pass") };
         let rows = saved.rows;
-        let mut grad = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+        // The output gradient arrives in candle's own buffer; copied into a pooled one (it is
+        // rows x outputs, small), so every buffer this pass gives back came from the pool.
+        let output_grad = grad_res.contiguous()?.flatten_all()?.to_vec1::<f32>()?;
+        let mut grad = self.pool.take(output_grad.len());
+        grad.copy_from_slice(&output_grad);
         let mut dparams = vec![0.0f32; params.elem_count()];
         let want_dx = x.track_op();
         let mut dx = None;
@@ -448,8 +452,8 @@ mod tests {
             mlp.forward(&x).unwrap().sqr().unwrap().mean_all().unwrap().backward().unwrap();
             sizes.push(mlp.pool.len());
         }
-        // A backward pass gives back the output gradient it never took; unbounded, the pool
-        // held one more buffer per pass (200 here).
+        // Passes give back only what they took. When backward gave back candle's output
+        // gradient as well, the pool held one more buffer per pass (200 here).
         assert!(sizes.iter().all(|&n| n <= MAX_POOLED), "pool sizes {:?}", &sizes[sizes.len() - 5..]);
         assert_eq!(sizes[199], sizes[100], "the pool reaches a steady size");
     }
