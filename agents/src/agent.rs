@@ -165,6 +165,29 @@ pub fn config_from_json(value: serde_json::Value) -> Result<Box<dyn AgentConfig>
     serde_json::from_value(value).map_err(|e| AgentError::Invalid(format!("agent config: {e}")))
 }
 
+/// `config` with `overrides` applied, each `PATH=VALUE` (`low_temperature=1`,
+/// `sampler.actor_p_randomgoal=0.3`, `inference.replan=on_unplanned_landmark`): the value is
+/// JSON, or else a string. Checked by the config's own deserialisation, so an unknown field or
+/// a wrong type is an error that names the fields there are.
+pub fn config_with_overrides(config: &dyn AgentConfig, overrides: &[String]) -> Result<Box<dyn AgentConfig>, AgentError> {
+    let invalid = |spec: &str, why: String| AgentError::Invalid(format!("--set {spec}: {why}"));
+    let mut value = serde_json::to_value(config).map_err(|e| AgentError::Invalid(e.to_string()))?;
+    for spec in overrides {
+        let (path, raw) = spec.split_once('=').ok_or_else(|| invalid(spec, "write PATH=VALUE, e.g. low_temperature=1".into()))?;
+        if path == "type" {
+            return Err(invalid(spec, "the agent type is fixed; choose another agent instead".into()));
+        }
+        let mut slot = &mut value;
+        for key in path.split('.') {
+            let fields = slot.as_object_mut().ok_or_else(|| invalid(spec, format!("`{key}` is inside a plain value, not a table")))?;
+            let known = fields.keys().cloned().collect::<Vec<_>>().join(", ");
+            slot = fields.get_mut(key).ok_or_else(|| invalid(spec, format!("no field `{key}` there; its fields are {known}")))?;
+        }
+        *slot = serde_json::from_str(raw).unwrap_or_else(|_| serde_json::Value::String(raw.to_string()));
+    }
+    config_from_json(value).map_err(|e| AgentError::Invalid(format!("--set {}: {e}", overrides.join(" --set "))))
+}
+
 /// The landmark of each drawn position, and every landmark's decoded xy.
 pub type LandmarkMap = (Vec<u32>, Vec<[f32; 2]>);
 

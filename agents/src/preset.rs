@@ -126,28 +126,19 @@ pub fn apply_preset_settings(config: Box<dyn AgentConfig>, preset: &Preset) -> R
     apply_agent_tables(config, &preset.agents, &format!("preset {} [agents]", preset.name))
 }
 
-/// Merges `tables[type]` and then `tables[name]` (when the config's name is not its type tag,
-/// as `qphil-noaug` of type `qphil`) into `config`. A setting the agent does not have is an
-/// error (the configs deny unknown fields).
+/// Merges `tables[name]` into `config`, or `tables[type]` when there is no table for its name:
+/// `[ultra.hgcbc]` is HGCBC's own (it is a `hiql` config that must not take HIQL's k), while
+/// `qphil-noaug` without a table of its own takes `[medium.qphil]`. A setting the agent does
+/// not have is an error (the configs deny unknown fields).
 fn apply_agent_tables(config: Box<dyn AgentConfig>, tables: &toml::Table, origin: &str) -> Result<(Box<dyn AgentConfig>, bool), AgentError> {
     let mut json = serde_json::to_value(&config).map_err(|e| AgentError::Invalid(e.to_string()))?;
     let kind = json.get("type").and_then(serde_json::Value::as_str).unwrap_or_default().to_string();
-    let mut keys = vec![kind.clone()];
-    if config.name() != kind {
-        keys.push(config.name().to_string());
-    }
-    let mut applied = false;
-    for key in &keys {
-        if let Some(patch) = tables.get(key) {
-            let patch = serde_json::to_value(patch).map_err(|e| AgentError::Invalid(format!("{origin}: {e}")))?;
-            merge(&mut json, &patch);
-            applied = true;
-        }
-    }
-    if !applied {
+    let Some((key, patch)) = [config.name(), kind.as_str()].into_iter().find_map(|key| tables.get(key).map(|patch| (key, patch))) else {
         return Ok((config, false));
-    }
-    let merged = config_from_json(json).map_err(|e| AgentError::Invalid(format!("{origin} [{}]: {e}", keys.join(" / "))))?;
+    };
+    let patch = serde_json::to_value(patch).map_err(|e| AgentError::Invalid(format!("{origin}: {e}")))?;
+    merge(&mut json, &patch);
+    let merged = config_from_json(json).map_err(|e| AgentError::Invalid(format!("{origin} [{key}]: {e}")))?;
     Ok((merged, true))
 }
 

@@ -13,9 +13,11 @@
 //!   high-level goal (uniform future, or w.p. `actor_p_randomgoal` a random state) with its
 //!   target `obs[min(i + k, goal)]` (or `obs[min(i + k, end)]` for a random goal).
 //!
-//! Waymark's rows keep every trajectory's last state (OGBench's compact layout), so a goal may
-//! be that last state; OGBench's regular layout drops it. Batches are gathered by index into
-//! buffers that are reused from call to call.
+//! Waymark's rows keep every trajectory's last state (OGBench's compact layout). Both references
+//! never make that state a goal: OGBench's compact loader marks it invalid (`valids`) and ends
+//! the trajectory one row earlier, and D4RL's layout, which the HIQL repository reads, stores it
+//! only as a `next_observation`. `goals_before_last_row` does the same. Batches are gathered by
+//! index into buffers that are reused from call to call.
 
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
@@ -50,6 +52,11 @@ pub struct GoalSamplerConfig {
     pub gc_negative: bool,
     /// Steps to the hierarchical subgoal (HIQL's `subgoal_steps`, 25); `None` for flat agents.
     pub subgoal_steps: Option<usize>,
+    /// No goal is a trajectory's last row: future goals stop one row before it (the last
+    /// transition's goal is then its own state) and random goals are transition rows, as both
+    /// references sample. A config written before this field existed drew goals from every row.
+    #[serde(default)]
+    pub goals_before_last_row: bool,
 }
 
 impl Default for GoalSamplerConfig {
@@ -66,6 +73,7 @@ impl Default for GoalSamplerConfig {
             actor_geom_sample: false,
             gc_negative: true,
             subgoal_steps: None,
+            goals_before_last_row: true,
         }
     }
 }
@@ -151,9 +159,15 @@ impl<'a> GoalSampler<'a> {
         1 + (u.ln() / self.ln_discount).floor() as usize
     }
 
-    /// A state of `i`'s trajectory after `i` (the last row if `i` is the last transition).
-    fn future_row(&self, i: usize, geometric: bool, rng: &mut WaymarkRng) -> usize {
+    /// The last row of `i`'s trajectory that may be a goal.
+    fn last_goal_row(&self, i: usize) -> usize {
         let end = self.dataset.final_row(i);
+        if self.config.goals_before_last_row { (end - 1).max(i) } else { end }
+    }
+
+    /// A state of `i`'s trajectory after `i` (the last goal row if `i` is the last transition).
+    fn future_row(&self, i: usize, geometric: bool, rng: &mut WaymarkRng) -> usize {
+        let end = self.last_goal_row(i);
         if geometric {
             return (i + self.geometric_offset(rng)).min(end);
         }
@@ -163,7 +177,10 @@ impl<'a> GoalSampler<'a> {
     }
 
     fn random_row(&self, rng: &mut WaymarkRng) -> usize {
-        rng.random_range(0..self.dataset.rows())
+        match self.config.goals_before_last_row {
+            true => self.dataset.transition_rows()[rng.random_range(0..self.dataset.num_transitions())] as usize,
+            false => rng.random_range(0..self.dataset.rows()),
+        }
     }
 
     fn goal_row(&self, i: usize, rule: GoalRule, rng: &mut WaymarkRng) -> usize {
@@ -197,7 +214,7 @@ impl<'a> GoalSampler<'a> {
             batch.value_goal_rows.push(self.goal_row(i, value_rule, rng) as u32);
             batch.actor_goal_rows.push(self.goal_row(i, actor_rule, rng) as u32);
             if let Some(k) = c.subgoal_steps {
-                let end = d.final_row(i);
+                let end = self.last_goal_row(i);
                 batch.low_goal_rows.push((i + k).min(end) as u32);
                 let traj_goal = self.future_row(i, c.actor_geom_sample, rng);
                 let random_goal = self.random_row(rng);
@@ -318,6 +335,7 @@ mod tests {
             value_p_trajgoal: 1.0,
             value_p_randomgoal: 0.0,
             subgoal_steps: Some(25),
+            goals_before_last_row: false,
             ..Default::default()
         };
         let b = draw(&d, config, 20_000);
@@ -335,6 +353,28 @@ mod tests {
         }
         // The uniform-future actor goals reach the last row too.
         assert!(b.actor_goal_rows.iter().any(|&g| d.is_trajectory_end(g as usize)));
+    }
+
+    #[test]
+    fn as_the_references_no_goal_is_a_last_row() {
+        let d = trajectories(&[5, 40, 3, 120, 2]);
+        let config = GoalSamplerConfig { actor_p_trajgoal: 0.5, actor_p_randomgoal: 0.5, subgoal_steps: Some(25), ..Default::default() };
+        assert!(config.goals_before_last_row);
+        let b = draw(&d, config, 20_000);
+        let goals = [&b.value_goal_rows, &b.actor_goal_rows, &b.low_goal_rows, &b.high_goal_rows, &b.high_target_rows];
+        for rows in goals {
+            assert!(rows.iter().all(|&g| !d.is_trajectory_end(g as usize)), "a goal is a trajectory's last row");
+        }
+        for k in 0..b.size {
+            let i = b.rows[k] as usize;
+            // The last transition of a trajectory: its future goals are its own state.
+            if d.final_row(i) == i + 1 {
+                assert_eq!(b.low_goal_rows[k] as usize, i);
+            }
+        }
+        // A config from before the setting existed keeps drawing from every row.
+        let old: GoalSamplerConfig = serde_json::from_str("{}").unwrap();
+        assert!(!old.goals_before_last_row);
     }
 
     #[test]

@@ -1,10 +1,14 @@
-//! GCBC, goal-conditioned behaviour cloning (Ghosh et al. 2019), as the HIQL paper runs it and
-//! QPHIL's table reports it: HIQL's code with AWR temperature 0 and no subgoals (reference
-//! §2.1), i.e. `max E[log pi(a | s, g)]` with `g` a uniformly drawn future state of the same
-//! trajectory, a ReLU 256x2 Gaussian actor with a learned state-independent log-std, Adam 3e-4.
+//! GCBC, goal-conditioned behaviour cloning (Ghosh et al. 2019): `max E[log pi(a | s, g)]` with
+//! `g` a uniformly drawn future state of the same trajectory, Adam 3e-4.
 //!
-//! Named configurations: `gcbc` (the whole goal observation, as the references) and `gcbc-xy`
-//! (the goal's xy position only, as RvS-G conditions behaviour cloning on AntMaze).
+//! Named configurations, each named for its source:
+//! - `gcbc`: OGBench's `impls/agents/gcbc.py` (its antmaze-navigate command uses the defaults):
+//!   a GELU 512 x 3 Gaussian actor with the std fixed at 1;
+//! - `gcbc-paper`: as the HIQL paper runs it and QPHIL's table reports it, HIQL's code with AWR
+//!   temperature 0 and no subgoals (reference §2.1): a ReLU 256 x 2 actor with a learned
+//!   state-independent log-std;
+//! - `gcbc-xy`: `gcbc` on the goal's xy position only, as RvS-G conditions behaviour cloning
+//!   on AntMaze.
 
 use std::collections::HashMap;
 
@@ -15,16 +19,18 @@ use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig}
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalInput, GoalSamplerConfig, Metrics, Preset};
 use waymark_envs::rng::{rng_from_seed, WaymarkRng};
 
-/// GCBC's settings; defaults are the HIQL repository's.
+/// GCBC's settings; defaults are OGBench's (`gcbc`), [`GcbcConfig::paper`] the HIQL repository's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GcbcConfig {
-    /// The name runs and tables show (`gcbc`, `gcbc-xy`).
+    /// The name runs and tables show (`gcbc`, `gcbc-paper`, `gcbc-xy`).
     pub name: String,
     /// What of the goal observation the actor reads.
     pub goal_input: GoalInput,
-    /// The actor `pi(a | s, g)`.
+    /// The actor `pi(a | s, g)` (OGBench: GELU 512 x 3, std 1; HIQL repository: ReLU 256 x 2,
+    /// learned log-std).
     pub actor: GaussianPolicyConfig,
+    /// Adam (lr 3e-4).
     pub optimizer: AdamConfig,
     /// Goal sampling: only the actor goals are used (uniform future state of the trajectory).
     pub sampler: GoalSamplerConfig,
@@ -35,7 +41,7 @@ impl Default for GcbcConfig {
         GcbcConfig {
             name: "gcbc".into(),
             goal_input: GoalInput::Observation,
-            actor: GaussianPolicyConfig::default(),
+            actor: GaussianPolicyConfig::ogbench(vec![512, 512, 512]),
             optimizer: AdamConfig::default(),
             sampler: GoalSamplerConfig {
                 actor_p_curgoal: 0.0,
@@ -48,8 +54,19 @@ impl Default for GcbcConfig {
     }
 }
 
+impl GcbcConfig {
+    /// The HIQL repository's GCBC: a ReLU 256 x 2 actor with a learned log-std.
+    pub fn paper() -> GcbcConfig {
+        GcbcConfig { name: "gcbc-paper".into(), actor: GaussianPolicyConfig::default(), ..GcbcConfig::default() }
+    }
+}
+
 inventory::submit! {
-    NamedConfig { name: "gcbc", summary: "goal-conditioned behaviour cloning (HIQL's code, temperature 0)", make: || Box::new(GcbcConfig::default()) }
+    NamedConfig { name: "gcbc", summary: "goal-conditioned behaviour cloning, OGBench's settings", make: || Box::new(GcbcConfig::default()) }
+}
+
+inventory::submit! {
+    NamedConfig { name: "gcbc-paper", summary: "goal-conditioned behaviour cloning as the HIQL paper runs it (its code, temperature 0)", make: || Box::new(GcbcConfig::paper()) }
 }
 
 inventory::submit! {

@@ -27,7 +27,7 @@ pub struct GciqlConfig {
     pub critic_hidden: Vec<usize>,
     /// Critic ensemble members (2; the value regresses toward their minimum).
     pub critic_members: usize,
-    /// The actor `pi(a | s, g)` (OGBench: 512 x 3, `const_std`).
+    /// The actor `pi(a | s, g)` (OGBench: GELU 512 x 3, `const_std`).
     pub actor: GaussianPolicyConfig,
     /// One Adam over all parameters (lr 3e-4).
     pub optimizer: AdamConfig,
@@ -47,7 +47,7 @@ impl Default for GciqlConfig {
             value_hidden: vec![512, 512, 512],
             critic_hidden: vec![512, 512, 512],
             critic_members: 2,
-            actor: GaussianPolicyConfig { hidden: vec![512, 512, 512], learned_log_std: false, ..GaussianPolicyConfig::default() },
+            actor: GaussianPolicyConfig::ogbench(vec![512, 512, 512]),
             optimizer: AdamConfig::default(),
             sampler: GoalSamplerConfig::default(),
             expectile: 0.9,

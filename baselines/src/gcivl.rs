@@ -4,9 +4,13 @@
 //! by expectile regression toward `r + gamma V_targ(s', g)` (no Q function, no actions in the
 //! value), and a flat actor extracted by AWR with the advantage `V(s', g) - V(s, g)`.
 //!
-//! Defaults are the HIQL repository's AntMaze `IQL` command: expectile 0.9, AWR temperature 3,
-//! value 512 x 3 GELU + LayerNorm, actor ReLU 256 x 2, actor goals a uniform future state of the
-//! trajectory (w.p. 0.7) or a random dataset state (w.p. 0.3).
+//! Named configurations, each named for its source:
+//! - `gcivl`: OGBench's `impls/agents/gcivl.py` with its antmaze-navigate command (`alpha` 10):
+//!   expectile 0.9, AWR temperature 10, value 512 x 3 GELU + LayerNorm, actor GELU 512 x 3 with
+//!   the std fixed at 1, actor goals a uniform future state of the trajectory;
+//! - `gcivl-paper`: the HIQL repository's AntMaze `IQL` command: expectile 0.9, AWR temperature
+//!   3, the same value, actor ReLU 256 x 2 with a learned log-std, actor goals a uniform future
+//!   state (w.p. 0.7) or a random dataset state (w.p. 0.3).
 
 use std::collections::HashMap;
 
@@ -18,21 +22,26 @@ use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
 use waymark_envs::rng::{rng_from_seed, WaymarkRng};
 
-/// GCIVL's settings.
+/// GCIVL's settings; defaults are OGBench's (`gcivl`), [`GcivlConfig::paper`] the HIQL
+/// repository's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GcivlConfig {
+    /// The name runs and tables show (`gcivl`, `gcivl-paper`).
+    #[serde(default = "gcivl_name")]
+    pub name: String,
     /// `V(s, g)`: 512 x 3, two members, the goal read raw.
     pub value: GoalValueConfig,
-    /// The actor `pi(a | s, g)`.
+    /// The actor `pi(a | s, g)` (OGBench: GELU 512 x 3, std 1; HIQL repository: ReLU 256 x 2,
+    /// learned log-std).
     pub actor: GaussianPolicyConfig,
-    /// One Adam over all parameters (HIQL: lr 3e-4).
+    /// One Adam over all parameters (lr 3e-4).
     pub optimizer: AdamConfig,
     /// Goal sampling; its `discount` is also the value's discount.
     pub sampler: GoalSamplerConfig,
-    /// Expectile of the value regression (HIQL's `IQL` run: 0.9).
+    /// Expectile of the value regression (0.9 in both sources).
     pub expectile: f64,
-    /// AWR inverse temperature `beta` of the actor (HIQL's `IQL` run: 3).
+    /// AWR inverse temperature `beta` of the actor (OGBench's `alpha` 10; HIQL's `IQL` run: 3).
     pub temperature: f64,
     /// Polyak rate of the target value (0.005).
     pub target_update_rate: f64,
@@ -41,29 +50,56 @@ pub struct GcivlConfig {
 impl Default for GcivlConfig {
     fn default() -> GcivlConfig {
         GcivlConfig {
+            name: gcivl_name(),
             value: GoalValueConfig::default(),
-            actor: GaussianPolicyConfig::default(),
+            actor: GaussianPolicyConfig::ogbench(vec![512, 512, 512]),
             optimizer: AdamConfig::default(),
-            sampler: GoalSamplerConfig { actor_p_trajgoal: 0.7, actor_p_randomgoal: 0.3, ..GoalSamplerConfig::default() },
+            sampler: GoalSamplerConfig::default(),
             expectile: 0.9,
-            temperature: 3.0,
+            temperature: 10.0,
             target_update_rate: 0.005,
         }
     }
 }
 
+impl GcivlConfig {
+    /// The HIQL repository's AntMaze `IQL` command.
+    pub fn paper() -> GcivlConfig {
+        GcivlConfig {
+            name: "gcivl-paper".into(),
+            actor: GaussianPolicyConfig::default(),
+            sampler: GoalSamplerConfig { actor_p_trajgoal: 0.7, actor_p_randomgoal: 0.3, ..GoalSamplerConfig::default() },
+            temperature: 3.0,
+            ..GcivlConfig::default()
+        }
+    }
+}
+
+/// The name of a config written before configs had one.
+fn gcivl_name() -> String {
+    "gcivl".into()
+}
+
 inventory::submit! {
     NamedConfig {
         name: "gcivl",
-        summary: "GC-IQL as the HIQL paper and QPHIL's table run it: action-free IQL value, AWR actor (OGBench's GCIVL)",
+        summary: "action-free goal-conditioned IQL with an AWR actor, OGBench's GCIVL settings",
         make: || Box::new(GcivlConfig::default()),
+    }
+}
+
+inventory::submit! {
+    NamedConfig {
+        name: "gcivl-paper",
+        summary: "GC-IQL as the HIQL paper and QPHIL's table run it (the HIQL repository's IQL command)",
+        make: || Box::new(GcivlConfig::paper()),
     }
 }
 
 #[typetag::serde(name = "gcivl")]
 impl AgentConfig for GcivlConfig {
     fn name(&self) -> &str {
-        "gcivl"
+        &self.name
     }
 
     fn sampler(&self) -> GoalSamplerConfig {

@@ -11,10 +11,19 @@
 //!
 //! At inference the high policy is queried at every step, as the reference does.
 //!
-//! Named configurations: `hiql`, `hiql-norep` (no representation) and `hgcbc` (both AWR
-//! temperatures 0, no representation, no random high-level goals: the HIQL repository's HGCBC
-//! command). With both temperatures 0 and no representation the value has no use, so HGCBC
-//! does not train one.
+//! Named configurations, each named for its source:
+//! - `hiql`: OGBench's `impls/agents/hiql.py` `get_config` with its antmaze-navigate command
+//!   (`--agent.high_alpha=3.0 --agent.low_alpha=3.0`): AWR temperatures 3, GELU actors of
+//!   512 x 3 with the std fixed at 1 (`const_std`), actor goals all from the trajectory;
+//! - `hiql-paper`: the HIQL repository's AntMaze command (reference §2.1-2.2): temperatures 1,
+//!   ReLU actors of 256 x 2 with a learned log-std, high-level goals random w.p. 0.3;
+//! - `hiql-norep` and `hiql-norep-paper`: the same without the representation;
+//! - `hgcbc`: the HIQL repository's HGCBC command (both temperatures 0, no representation, no
+//!   random high-level goals). With both temperatures 0 and no representation the value has no
+//!   use, so HGCBC does not train one.
+//!
+//! `hiql` is the default because at the CPU budgets here OGBench's settings reached goals where
+//! the paper's did not (`docs/results/reference.md`).
 
 use std::collections::HashMap;
 
@@ -27,29 +36,32 @@ use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig,
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
 use waymark_envs::rng::{rng_from_seed, WaymarkRng};
 
-/// HIQL's settings; defaults are the HIQL repository's AntMaze command.
+/// HIQL's settings; defaults are OGBench's (`hiql`), [`HiqlConfig::paper`] the HIQL repository's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct HiqlConfig {
     /// The name runs and tables show (`hiql`, `hiql-norep`, `hgcbc`).
     pub name: String,
-    /// `V(s, g)`: 512 x 3, two members, with the 10-dim goal representation (512 x 3).
+    /// `V(s, g)`: 512 x 3, two members, with the 10-dim goal representation (512 x 3) that the
+    /// target value reads live (both sources).
     pub value: GoalValueConfig,
-    /// The low policy `pi_l(a | s, z)`.
+    /// The low policy `pi_l(a | s, z)` (OGBench: GELU 512 x 3, std 1; HIQL repository: ReLU
+    /// 256 x 2, learned log-std).
     pub low_actor: GaussianPolicyConfig,
-    /// The high policy `pi_h(z | s, g)` (raw goal input, no encoder).
+    /// The high policy `pi_h(z | s, g)` (raw goal input, no encoder; shaped as the low one).
     pub high_actor: GaussianPolicyConfig,
     /// One Adam over all parameters (lr 3e-4).
     pub optimizer: AdamConfig,
     /// Goal sampling: `subgoal_steps` is `k` (25; 50 on ultra, 100 on extreme), the actor goal
-    /// probabilities give the high-level goals (random w.p. `actor_p_randomgoal` = 0.3), and
-    /// `discount` is the value's discount.
+    /// probabilities give the high-level goals (random w.p. `actor_p_randomgoal`: 0 in OGBench,
+    /// 0.3 in the HIQL repository), and `discount` is the value's discount.
     pub sampler: GoalSamplerConfig,
     /// Expectile of the value regression (0.7).
     pub expectile: f64,
-    /// AWR inverse temperature of the low policy (1; 0 turns weighting off).
+    /// AWR inverse temperature of the low policy (OGBench's `low_alpha` 3; the HIQL
+    /// repository's `temperature` 1; 0 turns weighting off).
     pub low_temperature: f64,
-    /// AWR inverse temperature of the high policy (1).
+    /// AWR inverse temperature of the high policy (OGBench's `high_alpha` 3; HIQL repository 1).
     pub high_temperature: f64,
     /// Polyak rate of the target value (0.005).
     pub target_update_rate: f64,
@@ -60,35 +72,51 @@ impl Default for HiqlConfig {
         HiqlConfig {
             name: "hiql".into(),
             value: GoalValueConfig { goal_rep: Some(GoalRepConfig::default()), ..GoalValueConfig::default() },
-            low_actor: GaussianPolicyConfig::default(),
-            high_actor: GaussianPolicyConfig::default(),
+            low_actor: GaussianPolicyConfig::ogbench(vec![512, 512, 512]),
+            high_actor: GaussianPolicyConfig::ogbench(vec![512, 512, 512]),
             optimizer: AdamConfig::default(),
             sampler: GoalSamplerConfig {
-                actor_p_trajgoal: 0.7,
-                actor_p_randomgoal: 0.3,
+                actor_p_trajgoal: 1.0,
+                actor_p_randomgoal: 0.0,
                 subgoal_steps: Some(25),
                 ..GoalSamplerConfig::default()
             },
             expectile: 0.7,
-            low_temperature: 1.0,
-            high_temperature: 1.0,
+            low_temperature: 3.0,
+            high_temperature: 3.0,
             target_update_rate: 0.005,
         }
     }
 }
 
 impl HiqlConfig {
-    /// HIQL without the goal representation: the value and the low policy read raw goals and the
-    /// high policy predicts state offsets.
-    pub fn without_representation() -> HiqlConfig {
-        let mut config = HiqlConfig { name: "hiql-norep".into(), ..HiqlConfig::default() };
+    /// The HIQL repository's AntMaze command: temperatures 1, ReLU 256 x 2 actors with a learned
+    /// log-std, high-level goals random w.p. 0.3.
+    pub fn paper() -> HiqlConfig {
+        let mut config = HiqlConfig {
+            name: "hiql-paper".into(),
+            low_actor: GaussianPolicyConfig::default(),
+            high_actor: GaussianPolicyConfig::default(),
+            low_temperature: 1.0,
+            high_temperature: 1.0,
+            ..HiqlConfig::default()
+        };
+        config.sampler.actor_p_trajgoal = 0.7;
+        config.sampler.actor_p_randomgoal = 0.3;
+        config
+    }
+
+    /// `self` without the goal representation, named `name`: the value and the low policy read
+    /// raw goals and the high policy predicts state offsets.
+    pub fn without_representation(self, name: &str) -> HiqlConfig {
+        let mut config = HiqlConfig { name: name.into(), ..self };
         config.value.goal_rep = None;
         config
     }
 
-    /// HGCBC: HIQL's hierarchy trained by plain behaviour cloning.
+    /// HGCBC: the HIQL repository's hierarchy trained by plain behaviour cloning.
     pub fn hgcbc() -> HiqlConfig {
-        let mut config = HiqlConfig { name: "hgcbc".into(), low_temperature: 0.0, high_temperature: 0.0, ..HiqlConfig::without_representation() };
+        let mut config = HiqlConfig { low_temperature: 0.0, high_temperature: 0.0, ..HiqlConfig::paper().without_representation("hgcbc") };
         config.sampler.actor_p_trajgoal = 1.0;
         config.sampler.actor_p_randomgoal = 0.0;
         config
@@ -101,10 +129,24 @@ impl HiqlConfig {
 }
 
 inventory::submit! {
-    NamedConfig { name: "hiql", summary: "HIQL with its 10-dim goal representation", make: || Box::new(HiqlConfig::default()) }
+    NamedConfig { name: "hiql", summary: "HIQL with its 10-dim goal representation, OGBench's settings", make: || Box::new(HiqlConfig::default()) }
 }
 inventory::submit! {
-    NamedConfig { name: "hiql-norep", summary: "HIQL without the goal representation (subgoals are states)", make: || Box::new(HiqlConfig::without_representation()) }
+    NamedConfig { name: "hiql-paper", summary: "HIQL with the HIQL repository's AntMaze settings", make: || Box::new(HiqlConfig::paper()) }
+}
+inventory::submit! {
+    NamedConfig {
+        name: "hiql-norep",
+        summary: "HIQL without the goal representation (subgoals are states), OGBench's settings",
+        make: || Box::new(HiqlConfig::default().without_representation("hiql-norep")),
+    }
+}
+inventory::submit! {
+    NamedConfig {
+        name: "hiql-norep-paper",
+        summary: "HIQL without the goal representation, the HIQL repository's settings",
+        make: || Box::new(HiqlConfig::paper().without_representation("hiql-norep-paper")),
+    }
 }
 inventory::submit! {
     NamedConfig { name: "hgcbc", summary: "HIQL's hierarchy with advantage weighting off (hierarchical GCBC)", make: || Box::new(HiqlConfig::hgcbc()) }

@@ -12,7 +12,7 @@ use waymark_datasets::dataset::ends_from_lengths;
 use waymark_datasets::{Dataset, DatasetParts, Matrix};
 use waymark_envs::rng::rng_from_seed;
 
-const BASELINES: [&str; 7] = ["gcbc", "gcbc-xy", "gciql", "gcivl", "hgcbc", "hiql", "hiql-norep"];
+const BASELINES: [&str; 11] = ["gcbc", "gcbc-paper", "gcbc-xy", "gciql", "gcivl", "gcivl-paper", "hgcbc", "hiql", "hiql-paper", "hiql-norep", "hiql-norep-paper"];
 
 /// Three trajectories on a circle whose action is a smooth function of the state.
 fn circle_data() -> Dataset {
@@ -147,11 +147,19 @@ fn maze_settings_name_real_fields_and_reach_the_config() {
             assert!(applied);
         }
     }
-    let (hiql, _) = apply_maze_settings(default_config("hiql").unwrap(), "extreme").unwrap();
+    let (hiql, _) = apply_maze_settings(default_config("hiql-paper").unwrap(), "extreme").unwrap();
     let json = serde_json::to_value(&hiql).unwrap();
     assert_eq!(json["sampler"]["subgoal_steps"], 100);
     assert_eq!(json["sampler"]["discount"], 0.995);
     assert_eq!(json["high_temperature"], 10.0);
+    // OGBench's HIQL keeps its temperature; HGCBC, a hiql config, takes only its own table.
+    let (hiql, _) = apply_maze_settings(default_config("hiql").unwrap(), "extreme").unwrap();
+    assert_eq!(serde_json::to_value(&hiql).unwrap()["high_temperature"], 3.0);
+    for maze in ["ultra", "extreme"] {
+        let (hgcbc, _) = apply_maze_settings(default_config("hgcbc").unwrap(), maze).unwrap();
+        let json = serde_json::to_value(&hgcbc).unwrap();
+        assert_eq!((json["low_temperature"].as_f64(), json["sampler"]["discount"].as_f64()), (Some(0.0), Some(0.99)), "{maze}");
+    }
     // Untouched fields keep their defaults; other mazes change nothing.
     assert_eq!(json["sampler"]["value_p_curgoal"], 0.2);
     assert!(!apply_maze_settings(default_config("hiql").unwrap(), "medium").unwrap().1);
@@ -184,7 +192,7 @@ fn a_preset_sets_every_network_of_an_agent() {
 fn a_representation_subgoal_decodes_to_the_place_it_represents() {
     use waymark_agents::nn::{GoalRepConfig, GoalValue, GoalValueConfig};
     let mut rng = rng_from_seed(3);
-    let config = GoalValueConfig { hidden: vec![32, 32], goal_rep: Some(GoalRepConfig { dim: 10, hidden: vec![32, 32] }), members: 2 };
+    let config = GoalValueConfig { hidden: vec![32, 32], goal_rep: Some(GoalRepConfig { dim: 10, hidden: vec![32, 32], ..GoalRepConfig::default() }), members: 2 };
     let value = GoalValue::new(&config, 4, 4, &mut rng).unwrap();
     // Two states (xy plus two other values) and the places 0.3-1.1 m away whose representation
     // the high policy would propose.
@@ -203,4 +211,38 @@ fn a_representation_subgoal_decodes_to_the_place_it_represents() {
     let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0, maze: None };
     let (obs, goals) = ([0.1f32, 0.2, 0.3, 0.4], [0.9f32, 0.9, -0.9, 0.9]);
     assert_eq!(small_config("hiql").build(&ctx).unwrap().subgoals(&obs, &goals, 2).unwrap().unwrap().len(), 2);
+}
+
+/// The named configs carry their sources' settings (reference §2.1-2.2 for the HIQL repository,
+/// §2.6 for OGBench's antmaze-navigate commands): the values issue 18 found to differ.
+#[test]
+fn named_configs_carry_their_sources_settings() {
+    let get = |name: &str| serde_json::to_value(default_config(name).unwrap()).unwrap();
+    let actor = |json: &serde_json::Value, key: &str| (json[key]["activation"].clone(), json[key]["learned_log_std"].clone(), json[key]["hidden"].clone());
+    let ogbench_actor = (serde_json::json!("gelu"), serde_json::json!(false), serde_json::json!([512, 512, 512]));
+    let paper_actor = (serde_json::json!("relu"), serde_json::json!(true), serde_json::json!([256, 256]));
+    let (hiql, paper) = (get("hiql"), get("hiql-paper"));
+    assert_eq!((hiql["low_temperature"].as_f64(), hiql["high_temperature"].as_f64()), (Some(3.0), Some(3.0)));
+    assert_eq!((paper["low_temperature"].as_f64(), paper["high_temperature"].as_f64()), (Some(1.0), Some(1.0)));
+    for key in ["low_actor", "high_actor"] {
+        assert_eq!(actor(&hiql, key), ogbench_actor);
+        assert_eq!(actor(&paper, key), paper_actor);
+    }
+    assert_eq!(hiql["sampler"]["actor_p_randomgoal"], 0.0);
+    assert_eq!(paper["sampler"]["actor_p_randomgoal"], 0.3);
+    for json in [&hiql, &paper] {
+        // Both sources: the target value reads the live representation; no goal is a last row.
+        assert_eq!(json["value"]["goal_rep"]["polyak_target"], false);
+        assert_eq!(json["sampler"]["goals_before_last_row"], true);
+    }
+    let (gcivl, gcivl_paper) = (get("gcivl"), get("gcivl-paper"));
+    assert_eq!((gcivl["temperature"].as_f64(), gcivl_paper["temperature"].as_f64()), (Some(10.0), Some(3.0)));
+    assert_eq!(actor(&gcivl, "actor"), ogbench_actor);
+    assert_eq!(actor(&gcivl_paper, "actor"), paper_actor);
+    assert_eq!(actor(&get("gcbc"), "actor"), ogbench_actor);
+    assert_eq!(actor(&get("gcbc-paper"), "actor"), paper_actor);
+    assert_eq!(actor(&get("gciql"), "actor"), ogbench_actor);
+    // HGCBC is the HIQL repository's command: its actors and no weighting.
+    let hgcbc = get("hgcbc");
+    assert_eq!((actor(&hgcbc, "low_actor"), hgcbc["low_temperature"].as_f64()), (paper_actor, Some(0.0)));
 }

@@ -109,6 +109,7 @@ pub fn run(args: BenchArgs, registry: &Registry, maze_files: &[PathBuf]) -> Resu
             preset: plan.preset.clone(),
             seed: cell.seed,
             out: run_dir.clone(),
+            overrides: Vec::new(),
             json: true,
         };
         let trained = train(&train_args, registry, true)?;

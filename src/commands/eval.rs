@@ -16,8 +16,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use waymark::record::{task_counts, EpisodeTrace, Recorder};
-use waymark_agents::agent::config_from_json;
-use waymark_agents::{Agent, AgentConfig};
+use waymark_agents::agent::config_with_overrides;
+use waymark_agents::Agent;
 use waymark_datasets::fsutil::write_atomic;
 use waymark_envs::rng::{derive_seed, rng_from_seed};
 use waymark_envs::maze::{MazeGrid, CELL_SIZE};
@@ -224,29 +224,11 @@ pub fn run(args: EvalArgs, registry: &Registry) -> Result<()> {
     Ok(())
 }
 
-/// `config` with `overrides` applied (`PATH=VALUE`, see [`EvalArgs::overrides`]), checked by the
-/// config's own deserialisation (unknown fields and wrong types are errors).
-fn override_config(config: &dyn AgentConfig, overrides: &[String]) -> Result<Box<dyn AgentConfig>> {
-    let mut value = serde_json::to_value(config)?;
-    for spec in overrides {
-        let (path, raw) = spec.split_once('=').with_context(|| format!("--set {spec}: write PATH=VALUE, e.g. inference.plan_samples=8"))?;
-        anyhow::ensure!(path != "type", "--set {spec}: the agent type is the run's own; evaluate another run instead");
-        let mut slot = &mut value;
-        for key in path.split('.') {
-            let fields = slot.as_object_mut().with_context(|| format!("--set {spec}: `{key}` is inside a plain value, not a table"))?;
-            let known = fields.keys().cloned().collect::<Vec<_>>().join(", ");
-            slot = fields.get_mut(key).with_context(|| format!("--set {spec}: no field `{key}` there; its fields are {known}"))?;
-        }
-        *slot = serde_json::from_str(raw).unwrap_or_else(|_| serde_json::Value::String(raw.to_string()));
-    }
-    config_from_json(value).with_context(|| format!("--set {}", overrides.join(" --set ")))
-}
-
 /// Evaluates the run's last checkpoint; returns the report and the episode traces.
 pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec<EpisodeTrace>)> {
     let mut run = RunFile::load(&args.run)?;
     if !args.overrides.is_empty() {
-        run.agent = override_config(run.agent.as_ref(), &args.overrides)?;
+        run.agent = config_with_overrides(run.agent.as_ref(), &args.overrides)?;
     }
     let env_id = args.env.clone().unwrap_or_else(|| run.env.clone());
     let spec = registry.spec(&env_id)?;

@@ -19,7 +19,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use waymark::record::Recorder;
-use waymark_agents::agent::{config_from_json, default_config};
+use waymark_agents::agent::{config_from_json, config_with_overrides, default_config};
 use waymark_agents::preset::{apply_maze_settings, apply_preset_settings};
 use waymark_agents::nn::checkpoint;
 use waymark_agents::{Agent, AgentConfig, AgentContext, GoalBatch, GoalSampler, MazeFacts, Preset};
@@ -53,6 +53,11 @@ pub struct TrainArgs {
     /// Run directory; an unfinished run there is resumed.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Change one field of the agent config, after the maze and budget settings (repeatable):
+    /// `--set low_temperature=1 --set sampler.actor_p_randomgoal=0.3`. `run.json` records the
+    /// result, so `eval` and a resumed run use it.
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    pub overrides: Vec<String>,
     /// Print the final report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -142,7 +147,10 @@ fn prepare_run(args: &TrainArgs, registry: &Registry, quiet: bool) -> Result<Run
         agent = tuned;
     }
     // The budget's own agent settings (QPHIL's stage epochs) apply to every config.
-    let (agent, _) = apply_preset_settings(agent, &preset)?;
+    let (mut agent, _) = apply_preset_settings(agent, &preset)?;
+    if !args.overrides.is_empty() {
+        agent = config_with_overrides(agent.as_ref(), &args.overrides)?;
+    }
     let dataset = match &args.dataset {
         Some(path) => path.clone(),
         None => preset_dataset(&args.env, registry, &preset, quiet)?,

@@ -1,6 +1,6 @@
-//! The Gaussian policy of HIQL and OGBench (reference §2.2, §2.6): a ReLU MLP without
-//! LayerNorm whose output layer is the mean head (init scale 0.01), a state-independent
-//! log-std clipped to [-5, 2], no tanh squashing.
+//! The Gaussian policy of HIQL and OGBench (reference §2.2, §2.6): an MLP without LayerNorm
+//! (ReLU in the HIQL repository, GELU in OGBench) whose output layer is the mean head (init
+//! scale 0.01), a state-independent log-std clipped to [-5, 2], no tanh squashing.
 
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
@@ -17,6 +17,10 @@ const HALF_LOG_TWO_PI: f64 = 0.918_938_533_204_672_8;
 pub struct GaussianPolicyConfig {
     /// Hidden widths (HIQL's `actor_hidden_dims`: 256, 256).
     pub hidden: Vec<usize>,
+    /// Hidden activation: ReLU (the HIQL repository's `Policy`) or GELU (OGBench's `GCActor`,
+    /// flax's default). A config written before this field existed trained with ReLU.
+    #[serde(default = "relu")]
+    pub activation: Activation,
     /// Learn the log-std (HIQL repo, init 0) or fix it at 0 (OGBench's `const_std`).
     pub learned_log_std: bool,
     /// Lower clip of the log-std (HIQL: -5).
@@ -29,8 +33,26 @@ pub struct GaussianPolicyConfig {
 
 impl Default for GaussianPolicyConfig {
     fn default() -> GaussianPolicyConfig {
-        GaussianPolicyConfig { hidden: vec![256, 256], learned_log_std: true, log_std_min: -5.0, log_std_max: 2.0, mean_init_scale: 0.01 }
+        GaussianPolicyConfig {
+            hidden: vec![256, 256],
+            activation: Activation::Relu,
+            learned_log_std: true,
+            log_std_min: -5.0,
+            log_std_max: 2.0,
+            mean_init_scale: 0.01,
+        }
     }
+}
+
+impl GaussianPolicyConfig {
+    /// OGBench's `GCActor` head of this width: GELU, the std fixed at 1 (`const_std`).
+    pub fn ogbench(hidden: Vec<usize>) -> GaussianPolicyConfig {
+        GaussianPolicyConfig { hidden, activation: Activation::Gelu, learned_log_std: false, ..GaussianPolicyConfig::default() }
+    }
+}
+
+fn relu() -> Activation {
+    Activation::Relu
 }
 
 /// `pi(a | x) = N(mean(x), exp(log_std)^2)` per action dimension.
@@ -48,7 +70,7 @@ impl GaussianPolicy {
             input,
             hidden: config.hidden.clone(),
             output: action_dim,
-            activation: Activation::Relu,
+            activation: config.activation,
             layer_norm: false,
             output_init_scale: config.mean_init_scale,
         };
@@ -156,5 +178,21 @@ mod tests {
         assert!(mean.iter().all(|m| m.abs() < 0.1));
         let acted = policy.act(&x, 0.0, &mut rng).unwrap();
         assert_eq!(acted[0], mean.iter().map(|m| m.clamp(-1.0, 1.0)).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn the_activation_is_a_setting_and_old_configs_keep_relu() {
+        let old: GaussianPolicyConfig = serde_json::from_str(r#"{"hidden": [256, 256], "learned_log_std": true}"#).unwrap();
+        assert_eq!(old.activation, Activation::Relu);
+        let x = super::super::tensor(vec![0.3, -0.7, 0.2], (1, 3)).unwrap();
+        let modes = [Activation::Relu, Activation::Gelu].map(|activation| {
+            let config = GaussianPolicyConfig { activation, mean_init_scale: 1.0, ..GaussianPolicyConfig::default() };
+            let policy = GaussianPolicy::new(config, 3, 2, &mut rng_from_seed(5)).unwrap();
+            policy.mode(&x).unwrap().to_vec2::<f32>().unwrap()
+        });
+        // Same weights (same seed), different nonlinearity: different actions.
+        assert_ne!(modes[0], modes[1]);
+        let ogbench = GaussianPolicyConfig::ogbench(vec![512, 512, 512]);
+        assert_eq!((ogbench.activation, ogbench.learned_log_std), (Activation::Gelu, false));
     }
 }

@@ -1,6 +1,12 @@
 //! The action-free goal-conditioned value `V(s, g)` of HIQL and GCIVL (reference §2.2, §2.3):
 //! an ensemble of LayerNorm GELU MLPs with Polyak targets, optionally reading the goal through
 //! HIQL's learned goal representation `phi(s, g)`, and its IVL loss.
+//!
+//! Both references average only the value MLPs into the target value; the target value reads
+//! the goal through the live representation (the HIQL repository's `pretrain_update` averages
+//! `networks_value` alone, OGBench's `target_update(network, 'value')` likewise, and both build
+//! the target value around the same representation module). Averaging a target copy of the
+//! representation too is kept as a setting, because runs before it existed trained that way.
 
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
@@ -20,12 +26,21 @@ pub struct GoalRepConfig {
     pub dim: usize,
     /// Hidden widths (HIQL: the value net's, 512 x 3).
     pub hidden: Vec<usize>,
+    /// Give the target value a Polyak-averaged copy of the representation. False in both
+    /// references, whose target value reads the live one; a config written before this field
+    /// existed trained with the averaged copy.
+    #[serde(default = "averaged_copy")]
+    pub polyak_target: bool,
 }
 
 impl Default for GoalRepConfig {
     fn default() -> GoalRepConfig {
-        GoalRepConfig { dim: 10, hidden: vec![512, 512, 512] }
+        GoalRepConfig { dim: 10, hidden: vec![512, 512, 512], polyak_target: false }
     }
+}
+
+fn averaged_copy() -> bool {
+    true
 }
 
 /// The value function's shape.
@@ -54,11 +69,11 @@ pub fn length_normalize(z: &Tensor) -> Result<Tensor, NnError> {
     Ok((z.broadcast_div(&norm)? * dim.sqrt())?)
 }
 
-/// A representation network and its target copy.
+/// A representation network and, with `polyak_target`, its averaged copy.
 #[derive(Clone, Debug)]
 struct GoalRep {
     online: Mlp,
-    target: Mlp,
+    target: Option<Mlp>,
 }
 
 /// `V_i(s, g)` for `members` networks, online and target.
@@ -89,7 +104,10 @@ impl GoalValue {
                     output_init_scale: 1.0,
                 };
                 let online = Mlp::new(spec.clone(), rng)?;
-                let target = Mlp::from_params(spec, online.params().as_tensor().copy()?)?;
+                let target = match rep.polyak_target {
+                    true => Some(Mlp::from_params(spec, online.params().as_tensor().copy()?)?),
+                    false => None,
+                };
                 Some(GoalRep { online, target })
             }
             None => None,
@@ -116,8 +134,8 @@ impl GoalValue {
         let x = Tensor::cat(&[obs, goals], 1)?;
         let z = match pass {
             Pass::Online => rep.online.forward(&x)?,
+            Pass::Target => rep.target.as_ref().unwrap_or(&rep.online).forward_detached(&x)?,
             Pass::Detached => rep.online.forward_detached(&x)?,
-            Pass::Target => rep.target.forward_detached(&x)?,
         };
         length_normalize(&z)
     }
@@ -160,8 +178,8 @@ impl GoalValue {
     /// Polyak-averages every target copy towards its online network.
     pub fn update_targets(&self, tau: f64) -> Result<(), NnError> {
         self.values.update_targets(tau)?;
-        if let Some(rep) = &self.goal_rep {
-            polyak(&rep.online, &rep.target, tau)?;
+        if let Some(GoalRep { online, target: Some(target) }) = &self.goal_rep {
+            polyak(online, target, tau)?;
         }
         Ok(())
     }
@@ -178,8 +196,8 @@ impl GoalValue {
     /// Target parameter groups, for checkpoints.
     pub fn target_params(&self, prefix: &str) -> Vec<(String, Var)> {
         let mut groups = self.values.target_params(prefix);
-        if let Some(rep) = &self.goal_rep {
-            groups.push((format!("{prefix}.goal_rep"), rep.target.params().clone()));
+        if let Some(GoalRep { target: Some(target), .. }) = &self.goal_rep {
+            groups.push((format!("{prefix}.goal_rep"), target.params().clone()));
         }
         groups
     }
@@ -323,7 +341,7 @@ mod tests {
 
     #[test]
     fn every_trained_group_gets_a_gradient_through_the_representation() {
-        let config = GoalValueConfig { hidden: vec![8], members: 2, goal_rep: Some(GoalRepConfig { dim: 3, hidden: vec![8] }) };
+        let config = GoalValueConfig { hidden: vec![8], members: 2, goal_rep: Some(GoalRepConfig { dim: 3, hidden: vec![8], ..GoalRepConfig::default() }) };
         let value = GoalValue::new(&config, 2, 2, &mut rng_from_seed(1)).unwrap();
         let obs = tensor(vec![0.1, 0.2, -0.3, 0.4], (2, 2)).unwrap();
         let goals = tensor(vec![1.0, -1.0, 0.5, 0.0], (2, 2)).unwrap();
@@ -337,5 +355,28 @@ mod tests {
         for row in rep {
             assert!((row.iter().map(|x| x * x).sum::<f32>() - 3.0).abs() < 1e-4);
         }
+    }
+
+    #[test]
+    fn the_target_value_reads_the_live_representation_unless_it_keeps_an_averaged_copy() {
+        let obs = tensor(vec![0.1, 0.2, -0.3, 0.4], (2, 2)).unwrap();
+        let goals = tensor(vec![1.0, -1.0, 0.5, 0.0], (2, 2)).unwrap();
+        for polyak_target in [false, true] {
+            let rep = GoalRepConfig { dim: 3, hidden: vec![8], polyak_target };
+            let config = GoalValueConfig { hidden: vec![8], members: 2, goal_rep: Some(rep) };
+            let value = GoalValue::new(&config, 2, 2, &mut rng_from_seed(4)).unwrap();
+            let before = mean_of(&value.target_values(&obs, &goals).unwrap()).unwrap().to_vec1::<f32>().unwrap();
+            // Move the online representation only; the value MLPs and their targets stay put.
+            let (_, online_rep) = value.params("v").into_iter().find(|(name, _)| name == "v.goal_rep").unwrap();
+            online_rep.set(&(online_rep.as_tensor() * 1.5).unwrap()).unwrap();
+            let after = mean_of(&value.target_values(&obs, &goals).unwrap()).unwrap().to_vec1::<f32>().unwrap();
+            let has_copy = value.target_params("v").iter().any(|(name, _)| name == "v.goal_rep");
+            assert_eq!(has_copy, polyak_target);
+            assert_eq!(before == after, polyak_target, "polyak_target {polyak_target}: {before:?} -> {after:?}");
+        }
+        // A config written before the setting existed keeps the averaged copy it trained with.
+        let old: GoalRepConfig = serde_json::from_str(r#"{"dim": 10, "hidden": [512, 512, 512]}"#).unwrap();
+        assert!(old.polyak_target);
+        assert!(!GoalRepConfig::default().polyak_target);
     }
 }
