@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Issue 18: an agent of OGBench's own code or of waymark's on the same data, budget and task, one
 # row of docs/results/reference.md. Both train for 20k updates at batch 256 with 256x256 networks
-# on the cpu-20k-300ep preset's dataset (antmaze-medium-diverse, 300 x 1000 episodes, collected by
+# on the cpu-20k-300ep preset's dataset (antmaze-medium-navigate, 300 x 1000 episodes, collected by
 # waymark into its cache) and evaluate on antmaze-medium's D4RL task for 50 episodes at
 # temperature 0: OGBench's agent (../shared/reference/ogbench-impls, run by
 # ../shared/tools/ogbench-reference/reference.py) in OGBench's env, waymark's in its own (the ant
@@ -14,7 +14,8 @@
 #          waymark: any `waymark agents` name
 #   LABEL: the row's name (default AGENT); extra args go to the trainer, e.g. for waymark
 #          `-- --set low_temperature=1`, for OGBench `-- --set low_alpha=1.0`.
-# env: OUT (default docs/results/reference), RUNS (default runs/reference), WAYMARK_BIN.
+# env: OUT (default docs/results/reference), RUNS (default runs/reference), WAYMARK_BIN and, for a
+#      binary copied away from its checkout, WAYMARK_COMMIT (the commit it was built from).
 # Threads: run it under `taskset -c N` to pin both trainers to one core.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,8 +27,9 @@ waymark=${WAYMARK_BIN:-target/release/waymark}
 preset=docs/results/presets/cpu-20k-300ep.toml
 tools=../shared/tools/ogbench-reference
 python=$("$tools/setup.sh")
-dataset=$("$waymark" collect antmaze-medium-diverse-v0 --episodes 300 --steps 1000 --json \
+dataset=$("$waymark" collect antmaze-medium-navigate-v0 --episodes 300 --steps 1000 --json \
   | "$python" -c 'import json, sys; print(json.load(sys.stdin)["path"])')
+commit=${WAYMARK_COMMIT:-$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- agents baselines src datasets envs || echo -dirty)}
 mkdir -p "$run" "$out"
 case $impl in
   ogbench)
@@ -38,7 +40,7 @@ case $impl in
     "${eval[@]}" > "$run/eval.log" 2>&1
     ;;
   waymark)
-    train=("$waymark" train "$agent" --env antmaze-medium-diverse-v0 --dataset "$dataset" --preset "$preset" \
+    train=("$waymark" train "$agent" --env antmaze-medium-navigate-v0 --dataset "$dataset" --preset "$preset" \
       --seed "$seed" --out "$run" --json "$@")
     eval=("$waymark" eval "$run" --json)
     "${train[@]}" > "$run/train.json" 2> "$run/train.log"
@@ -46,7 +48,6 @@ case $impl in
     ;;
   *) echo "IMPL must be ogbench or waymark, not $impl" >&2; exit 2 ;;
 esac
-commit=$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- agents baselines src datasets envs || echo -dirty)
 "$python" - "$impl" "$run" "$out/${label}__seed${seed}.json" "$label" "$agent" "$seed" "$dataset" "$commit" "${train[*]}" "${eval[*]}" <<'PY'
 import json, os, sys
 impl, run, dest, label, agent, seed, dataset, commit, train_cmd, eval_cmd = sys.argv[1:]

@@ -1,11 +1,17 @@
-//! D4RL-style data collection with the scripted oracle (BFS waypoints + trot gait).
+//! Dataset collection with the scripted oracle (BFS waypoints + trot gait), in three kinds:
 //!
-//! An episode starts the robot in a free cell drawn uniformly (D4RL's multi-start), draws a goal
-//! and walks to it; once within the success radius it draws the next goal, so one fixed-length
-//! episode crosses many cells (reference §3.6 and §5.5). `diverse` draws goals uniformly over
-//! the free cells, `play` from the maze's hand-picked goal cells (`g`). Actions get Gaussian
-//! noise, then clipping; the ant's gait parameters are drawn per episode.
+//! - `play` and `diverse`, as D4RL made them (reference §3.6, `generate_ant_maze_datasets.py`):
+//!   an episode starts the robot in a free cell drawn uniformly (D4RL's multi-start), draws one
+//!   goal (`diverse`: any free cell; `play`: the maze's hand-picked goal cells, `g`) and walks to
+//!   it; once there it keeps steering toward it until the episode's steps run out. Intermediate
+//!   waypoints jitter within a 1 m square at every step, as D4RL's navigation policy hands them
+//!   to its expert;
+//! - `navigate`, as OGBench made its navigate data (reference §5.5): a new goal is drawn
+//!   whenever the robot arrives, so one episode crosses many cells; waypoints are the cell
+//!   centres. (OGBench draws its goals from the maze's non-corridor cells; ours come from every
+//!   free cell, as the `diverse` data of collector v5, which `navigate` reproduces row for row.)
 //!
+//! Actions get Gaussian noise, then clipping; every episode walks with the default gait.
 //! Each episode's randomness comes from its own seed, derived from the run seed and the
 //! episode index, so the result does not depend on the number of threads.
 
@@ -23,30 +29,46 @@ use crate::error::DatasetError;
 /// episodes get one validation episode of their own instead of a copy of the last one; v3: the ant
 /// gait reads its phase from the legs instead of running a hidden clock; v4: the ant gait holds the
 /// body's heading at 0 instead of letting it drift; v5: every episode walks with the default
-/// gait instead of a randomised one).
-pub const COLLECTOR_VERSION: u32 = 5;
+/// gait instead of a randomised one; v6: `play` and `diverse` keep one goal per episode, as D4RL,
+/// with D4RL's waypoint jitter, and `navigate` is v5's `diverse`).
+pub const COLLECTOR_VERSION: u32 = 6;
+
+/// Half-width (m) of the square D4RL's navigation policy jitters a waypoint within
+/// ([`OracleNavigator::with_waypoint_jitter`]).
+const D4RL_WAYPOINT_JITTER: f64 = 0.5;
 
 /// A collected goal lies this far (m, per axis, uniform) from its cell centre (OGBench's
 /// `add_noise_to_goal`); walls start 2 m from the centre, so goals stay inside their cell.
 const GOAL_NOISE: f64 = 1.0;
 
-/// Which goals the collector walks to.
+/// Which goals the collector walks to, and when it draws the next.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum DatasetKind {
-    /// D4RL's play data: goals are the maze's hand-picked goal cells (`g` in maze files).
+    /// D4RL's play data: one goal per episode from the maze's hand-picked goal cells (`g`).
     Play,
-    /// D4RL's diverse data: goals anywhere in the maze.
+    /// D4RL's diverse data: one goal per episode, anywhere in the maze.
     Diverse,
+    /// OGBench's navigate data: goals anywhere in the maze, a new one on each arrival.
+    Navigate,
 }
 
 impl DatasetKind {
+    /// Every kind, in listing order.
+    pub const ALL: [DatasetKind; 3] = [DatasetKind::Play, DatasetKind::Diverse, DatasetKind::Navigate];
+
     /// The kind's name, as JSON and the CLI spell it.
     pub fn name(self) -> &'static str {
         match self {
             DatasetKind::Play => "play",
             DatasetKind::Diverse => "diverse",
+            DatasetKind::Navigate => "navigate",
         }
+    }
+
+    /// Whether the robot gets a new goal when it arrives (else it keeps its one goal).
+    pub fn redraws_goals(self) -> bool {
+        self == DatasetKind::Navigate
     }
 }
 
@@ -105,7 +127,7 @@ fn collect_episode(env: &mut MazeEnv, settings: &CollectSettings, seed: u64) -> 
     let (grid, robot, radius) = (config.maze.grid.clone(), config.robot, config.success_radius);
     let free: Vec<CellIdx> = grid.free_cells().collect();
     let goal_cells = match settings.kind {
-        DatasetKind::Diverse => free.clone(),
+        DatasetKind::Diverse | DatasetKind::Navigate => free.clone(),
         DatasetKind::Play => config.maze.play_goal_cells(),
     };
     let start = free[rng.random_range(0..free.len())];
@@ -116,6 +138,9 @@ fn collect_episode(env: &mut MazeEnv, settings: &CollectSettings, seed: u64) -> 
     let mut obs = env.reset_to(grid.cell_center(start), rng.random());
     let mut goal = draw_goal(&grid, &goal_cells, Some(start), &mut rng);
     let mut oracle = OracleNavigator::new(&grid, robot, gait, settings.noise);
+    if !settings.kind.redraws_goals() {
+        oracle = oracle.with_waypoint_jitter(D4RL_WAYPOINT_JITTER);
+    }
     oracle.set_goal(goal);
 
     let rows = settings.steps + 1;
@@ -133,7 +158,7 @@ fn collect_episode(env: &mut MazeEnv, settings: &CollectSettings, seed: u64) -> 
         }
         obs = env.step_physics(&action)?;
         let xy = env.xy();
-        if (xy[0] - goal[0]).hypot(xy[1] - goal[1]) <= radius {
+        if settings.kind.redraws_goals() && (xy[0] - goal[0]).hypot(xy[1] - goal[1]) <= radius {
             goal = draw_goal(&grid, &goal_cells, grid.cell_of(xy), &mut rng);
             oracle.set_goal(goal);
         }
@@ -250,23 +275,36 @@ mod tests {
     }
 
     #[test]
-    fn play_goals_come_from_the_goal_cells_and_goals_change_on_arrival() {
+    fn d4rl_kinds_keep_one_goal_per_episode_and_navigate_redraws_on_arrival() {
         let config = medium(Robot::Point);
         let grid = config.maze.grid.clone();
-        let goal_cells = config.maze.play_goal_cells();
-        let (d, _) = collect("pointmaze-medium-v0", &config, &small(DatasetKind::Play, 2, 300), &|| {}).unwrap();
-        let goals = d.goals().unwrap();
-        let mut distinct = Vec::new();
-        for i in 0..d.rows() {
-            let g = goals.row(i);
-            let cell = grid.cell_of([g[0] as f64, g[1] as f64]).unwrap();
-            assert!(goal_cells.contains(&cell), "goal {g:?} in {cell:?}");
-            if distinct.last() != Some(&cell) {
-                distinct.push(cell);
+        let cell_of = |g: &[f32]| grid.cell_of([f64::from(g[0]), f64::from(g[1])]).unwrap();
+        for kind in DatasetKind::ALL {
+            let (d, _) = collect("pointmaze-medium-v0", &config, &small(kind, 4, 600), &|| {}).unwrap();
+            let goals = d.goals().unwrap();
+            let changes = d.transition_rows().iter().filter(|&&i| goals.row(i as usize) != goals.row(i as usize + 1)).count();
+            if kind.redraws_goals() {
+                // The point mass reaches several goals in 600 steps.
+                assert!(changes >= 4 * 3, "{kind:?}: {changes} goal changes");
+            } else {
+                assert_eq!(changes, 0, "{kind:?}: the goal changed within an episode");
+                // It walks to its one goal and stays there: the closest approach is an arrival.
+                for rows in d.trajectories() {
+                    let goal = goals.row(rows.start);
+                    let closest = rows
+                        .map(|i| {
+                            let o = d.observations().row(i);
+                            f64::from(o[0] - goal[0]).hypot(f64::from(o[1] - goal[1]))
+                        })
+                        .fold(f64::INFINITY, f64::min);
+                    assert!(closest <= config.success_radius, "{kind:?}: closest approach {closest} m");
+                }
+            }
+            if kind == DatasetKind::Play {
+                let goal_cells = config.maze.play_goal_cells();
+                assert!((0..d.rows()).all(|i| goal_cells.contains(&cell_of(goals.row(i)))));
             }
         }
-        // The point mass walks 300 steps: it reaches several goals.
-        assert!(distinct.len() >= 4, "{distinct:?}");
     }
 
     #[test]

@@ -2,10 +2,12 @@
 //!
 //! - [`dataset`]: the in-memory [`Dataset`] every reader produces (contiguous `f32` rows,
 //!   trajectory boundaries precomputed),
-//! - [`collect`]: D4RL-style play/diverse collection with the scripted oracle,
+//! - [`collect`]: play/diverse (D4RL's) and navigate (OGBench's) collection with the scripted
+//!   oracle,
 //! - [`npz`]: the native, OGBench-compatible `.npz` files (and OGBench's own),
 //! - [`d4rl`]: D4RL's HDF5 files (feature `hdf5`),
-//! - [`check`]: `dataset validate`, [`summary`]: `dataset inspect`,
+//! - [`check`]: `dataset validate`, [`summary`]: `dataset inspect`, with [`relabel`]'s figure
+//!   of how well hindsight goals fit the expert's heading,
 //! - [`npy`], [`fsutil`]: `.npy` arrays and atomic writes.
 
 pub mod cache;
@@ -18,6 +20,7 @@ pub mod error;
 pub mod fsutil;
 pub mod npy;
 pub mod npz;
+pub mod relabel;
 pub mod summary;
 
 pub use collect::{collect, CollectSettings, DatasetKind};

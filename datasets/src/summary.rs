@@ -6,6 +6,7 @@ use waymark_envs::maze::CellIdx;
 use waymark_envs::MazeGrid;
 
 use crate::dataset::{Dataset, Metadata};
+use crate::relabel::{relabel_consistency, RelabelConsistency};
 
 /// Per-dimension statistics of the actions.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -37,10 +38,12 @@ pub struct Summary {
     pub action_dim: usize,
     pub memory_bytes: usize,
     pub actions: ActionStats,
-    /// Mean number of goals a trajectory walked to (from the `goals` array, when present): D4RL
-    /// episodes reach a goal, get a new one and go on.
+    /// Mean number of goals a trajectory walked to (from the `goals` array, when present): 1 for
+    /// play and diverse data, several for navigate data.
     pub goals_per_trajectory: Option<f64>,
     pub coverage: Option<Coverage>,
+    /// How often the expert walks off the shortest path to a relabelled goal (with a maze).
+    pub relabel: Option<RelabelConsistency>,
     pub metadata: Option<Metadata>,
 }
 
@@ -60,6 +63,7 @@ pub fn summarize(d: &Dataset, grid: Option<&MazeGrid>) -> Summary {
         actions: action_stats(d),
         goals_per_trajectory: goals_per_trajectory(d),
         coverage: grid.map(|g| coverage(d, g)),
+        relabel: grid.map(|g| relabel_consistency(d, g)),
         metadata: d.metadata.clone(),
     }
 }
@@ -134,7 +138,7 @@ mod tests {
     #[test]
     fn coverage_and_action_statistics() {
         let config = MazeEnvConfig::new(builtin_maze("medium").unwrap(), Robot::Point, TaskSet::D4rl);
-        let settings = CollectSettings { episodes: 4, steps: 200, ..CollectSettings::d4rl(DatasetKind::Diverse, 2) };
+        let settings = CollectSettings { episodes: 4, steps: 200, ..CollectSettings::d4rl(DatasetKind::Navigate, 2) };
         let (d, _) = collect("pointmaze-medium-v0", &config, &settings, &|| {}).unwrap();
         let s = summarize(&d, Some(&config.maze.grid));
         assert_eq!((s.rows, s.transitions, s.trajectories), (804, 800, 4));
@@ -147,6 +151,14 @@ mod tests {
         assert!(s.actions.clipped_fraction > 0.2, "{:?}", s.actions);
         // In 200 steps the point mass reaches goals and is given new ones (2.5 per episode here).
         assert!(s.goals_per_trajectory.unwrap() >= 2.0, "{:?}", s.goals_per_trajectory);
+        // Each goal a navigate episode passes makes the goals beyond it poor labels; an episode
+        // with one goal (diverse) makes nearly every label fit.
+        let diverse = CollectSettings { kind: DatasetKind::Diverse, ..settings };
+        let (d1, _) = collect("pointmaze-medium-v0", &config, &diverse, &|| {}).unwrap();
+        let one_goal = summarize(&d1, Some(&config.maze.grid));
+        assert_eq!(one_goal.goals_per_trajectory, Some(1.0));
+        let (navigate, diverse) = (s.relabel.as_ref().unwrap(), one_goal.relabel.as_ref().unwrap());
+        assert!(navigate.off_45 > diverse.off_45 + 0.1, "navigate {navigate:?}, diverse {diverse:?}");
         let map = heat_map(&config.maze.grid, cov);
         assert_eq!(map.lines().count(), config.maze.grid.rows());
         assert!(map.lines().next().unwrap().chars().all(|c| c == '#'));

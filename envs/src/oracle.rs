@@ -68,7 +68,12 @@ impl BfsNavigator {
 
     /// The point the robot should walk to now: the next path cell's centre, or the goal.
     pub fn waypoint(&self) -> [f64; 2] {
-        if self.next + 1 >= self.path.len() { self.goal_xy } else { self.grid.cell_center(self.path[self.next]) }
+        if self.heads_for_goal() { self.goal_xy } else { self.grid.cell_center(self.path[self.next]) }
+    }
+
+    /// Whether the waypoint is the goal itself (the next cell is the goal's).
+    pub fn heads_for_goal(&self) -> bool {
+        self.next + 1 >= self.path.len()
     }
 
     /// Tracks the robot at `xy` along the path (replanning when it left it) and returns the
@@ -286,12 +291,16 @@ enum Walker {
 }
 
 /// The oracle the CLI rolls out: BFS waypoints plus the robot's walker, with D4RL-style action
-/// noise (Gaussian, then clipped to the action space [-1, 1]).
+/// noise (Gaussian, then clipped to the action space [-1, 1]) and, optionally, D4RL's waypoint
+/// jitter.
 #[derive(Clone, Debug)]
 pub struct OracleNavigator {
     navigator: BfsNavigator,
     walker: Walker,
     action_noise: f64,
+    /// Half-width (m) of the square an intermediate waypoint is moved within, drawn afresh at
+    /// every step; 0 walks to the cell centres.
+    waypoint_jitter: f64,
 }
 
 impl OracleNavigator {
@@ -301,7 +310,17 @@ impl OracleNavigator {
             Robot::Ant => Walker::Ant(AntGait::new(gait)),
             Robot::Point => Walker::Point,
         };
-        OracleNavigator { navigator: BfsNavigator::new(grid), walker, action_noise }
+        OracleNavigator { navigator: BfsNavigator::new(grid), walker, action_noise, waypoint_jitter: 0.0 }
+    }
+
+    /// Moves every intermediate waypoint (not the goal) by U(-h, h) m per axis, drawn at every
+    /// step, as D4RL's data collection did: its navigation policy hands the expert
+    /// `_rowcol_to_xy(next_cell, add_random_noise=True)`, a fresh point of a 1 m square
+    /// (`maze_size_scaling * 0.25`) each step, so h = 0.5 matches it. (D4RL's square sits at
+    /// the cell centre minus 0.5 m per axis, an offset of its own `_xy_to_rowcol` grid; ours is
+    /// centred.)
+    pub fn with_waypoint_jitter(self, half_width: f64) -> OracleNavigator {
+        OracleNavigator { waypoint_jitter: half_width, ..self }
     }
 
     /// Heads for `goal_xy`, at an episode's start or mid-episode. The walkers keep no state of
@@ -317,7 +336,12 @@ impl OracleNavigator {
 
     /// The action for observation `obs` (the robot's; xy comes first).
     pub fn act(&mut self, obs: &[f64], rng: &mut WaymarkRng) -> Vec<f64> {
-        let waypoint = self.navigator.update([obs[0], obs[1]]);
+        let mut waypoint = self.navigator.update([obs[0], obs[1]]);
+        if self.waypoint_jitter > 0.0 && !self.navigator.heads_for_goal() {
+            for w in &mut waypoint {
+                *w += uniform(rng, -self.waypoint_jitter, self.waypoint_jitter);
+            }
+        }
         let mut action = match &self.walker {
             Walker::Ant(gait) => gait.act(obs, waypoint).to_vec(),
             Walker::Point => {

@@ -19,10 +19,16 @@ pub enum Family {
     AntmazePlay,
     /// `antmaze-<maze>-diverse-v0`: the same env, bound to the diverse dataset.
     AntmazeDiverse,
+    /// `antmaze-<maze>-navigate-v0`: the same env, bound to the navigate dataset (OGBench's
+    /// protocol: a new goal on each arrival).
+    AntmazeNavigate,
     /// `random-antmaze-<maze>-v0`: the ant, 50 fixed long-range start/goal pairs cycled in order.
     RandomAntmaze,
     /// `pointmaze-<maze>-v0`: OGBench's point mass, D4RL evaluation task.
     Pointmaze,
+    /// `pointmaze-<maze>-navigate-v0`: the point mass, bound to the navigate dataset (OGBench's
+    /// pointmaze-*-navigate data).
+    PointmazeNavigate,
     /// `random-pointmaze-<maze>-v0`: the point mass on the random-antmaze task cycle, for
     /// learning checks over many starts and goals in seconds.
     RandomPointmaze,
@@ -43,12 +49,14 @@ const VERSION: u32 = 0;
 
 impl Family {
     /// Every family, in listing order.
-    pub const ALL: [Family; 6] = [
+    pub const ALL: [Family; 8] = [
         Family::Antmaze,
         Family::AntmazePlay,
         Family::AntmazeDiverse,
+        Family::AntmazeNavigate,
         Family::RandomAntmaze,
         Family::Pointmaze,
+        Family::PointmazeNavigate,
         Family::RandomPointmaze,
     ];
 
@@ -69,8 +77,14 @@ impl Family {
             Family::AntmazeDiverse => {
                 row("antmaze-diverse", "antmaze-", "-diverse", Robot::Ant, false, Some(DatasetKind::Diverse))
             }
+            Family::AntmazeNavigate => {
+                row("antmaze-navigate", "antmaze-", "-navigate", Robot::Ant, false, Some(DatasetKind::Navigate))
+            }
             Family::RandomAntmaze => row("random-antmaze", "random-antmaze-", "", Robot::Ant, true, None),
             Family::Pointmaze => row("pointmaze", "pointmaze-", "", Robot::Point, false, None),
+            Family::PointmazeNavigate => {
+                row("pointmaze-navigate", "pointmaze-", "-navigate", Robot::Point, false, Some(DatasetKind::Navigate))
+            }
             Family::RandomPointmaze => row("random-pointmaze", "random-pointmaze-", "", Robot::Point, true, None),
         }
     }
@@ -115,7 +129,7 @@ mod tests {
         for family in Family::ALL {
             assert_eq!(serde_json::to_value(family).unwrap(), family.name());
         }
-        for kind in [DatasetKind::Play, DatasetKind::Diverse] {
+        for kind in DatasetKind::ALL {
             assert_eq!(serde_json::to_value(kind).unwrap(), kind.name());
         }
     }
@@ -127,8 +141,10 @@ mod tests {
             "antmaze-my_maze-v0",
             "antmaze-my_maze-play-v0",
             "antmaze-my_maze-diverse-v0",
+            "antmaze-my_maze-navigate-v0",
             "random-antmaze-my_maze-v0",
             "pointmaze-my_maze-v0",
+            "pointmaze-my_maze-navigate-v0",
             "random-pointmaze-my_maze-v0",
         ]);
         assert!(Family::Antmaze.env_id("bad name").is_err());

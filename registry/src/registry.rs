@@ -332,14 +332,16 @@ mod tests {
     #[test]
     fn every_builtin_maze_has_every_family() {
         let ids = Registry::builtin().ids();
-        assert_eq!(ids.len(), 4 * 6);
+        assert_eq!(ids.len(), 4 * 8);
         for maze in ["medium", "large", "ultra", "extreme"] {
             for id in [
                 format!("antmaze-{maze}-v0"),
                 format!("antmaze-{maze}-play-v0"),
                 format!("antmaze-{maze}-diverse-v0"),
+                format!("antmaze-{maze}-navigate-v0"),
                 format!("random-antmaze-{maze}-v0"),
                 format!("pointmaze-{maze}-v0"),
+                format!("pointmaze-{maze}-navigate-v0"),
                 format!("random-pointmaze-{maze}-v0"),
             ] {
                 assert!(ids.contains(&id), "{id} missing from {ids:?}");
@@ -359,6 +361,10 @@ mod tests {
         assert_eq!(play.dataset, Some(DatasetKind::Play));
         assert_eq!(play.config, spec.config, "play ids are the same env");
         assert_eq!(registry.spec("antmaze-ultra-diverse-v0").unwrap().dataset, Some(DatasetKind::Diverse));
+        let navigate = registry.spec("antmaze-ultra-navigate-v0").unwrap();
+        assert_eq!((navigate.dataset, &navigate.config), (Some(DatasetKind::Navigate), &spec.config));
+        let point_navigate = registry.spec("pointmaze-large-navigate-v0").unwrap();
+        assert_eq!((point_navigate.dataset, point_navigate.config.robot), (Some(DatasetKind::Navigate), Robot::Point));
 
         let random = registry.spec("random-antmaze-medium-v0").unwrap();
         assert!(matches!(&random.config.tasks, TaskSet::Cycle { pairs } if pairs.len() == 50));

@@ -45,7 +45,7 @@ pub struct BenchRunArgs {
     /// Agents, comma-separated (see `waymark agents`).
     #[arg(long)]
     pub agents: Option<String>,
-    /// Env ids, comma-separated (`-play`/`-diverse` ids, whose datasets are collected once).
+    /// Env ids, comma-separated (`-play`/`-diverse`/`-navigate` ids, whose datasets are collected once).
     /// `EVAL@TRAIN` evaluates the run trained on `TRAIN` on `EVAL`, e.g.
     /// `random-antmaze-ultra-v0@antmaze-ultra-diverse-v0`; it shares the run of a `TRAIN` entry.
     #[arg(long)]

@@ -19,6 +19,7 @@ use waymark_registry::{EnvSpec, Registry};
 pub enum KindArg {
     Play,
     Diverse,
+    Navigate,
 }
 
 impl From<KindArg> for DatasetKind {
@@ -26,15 +27,17 @@ impl From<KindArg> for DatasetKind {
         match k {
             KindArg::Play => DatasetKind::Play,
             KindArg::Diverse => DatasetKind::Diverse,
+            KindArg::Navigate => DatasetKind::Navigate,
         }
     }
 }
 
 #[derive(Args)]
 pub struct CollectArgs {
-    /// Environment id; a `-play`/`-diverse` id implies its kind.
+    /// Environment id; a `-play`/`-diverse`/`-navigate` id implies its kind.
     pub id: String,
-    /// Goals from the maze's goal cells (play) or from every free cell (diverse).
+    /// One goal per episode from the maze's goal cells (play) or from every free cell (diverse),
+    /// as D4RL; or a new goal from every free cell on each arrival (navigate, as OGBench).
     #[arg(long, value_enum)]
     pub kind: Option<KindArg>,
     /// Training episodes; a tenth more (at least one) go to the `-val` file (D4RL size: 1000).
@@ -81,7 +84,7 @@ pub fn run(args: CollectArgs, registry: &Registry) -> Result<()> {
             bail!("{} is bound to {} data; drop --kind or use the {} id", args.id, bound.name(), asked.name())
         }
         (Some(kind), _) | (None, Some(kind)) => kind,
-        (None, None) => bail!("{} is bound to no dataset kind: pass --kind play or --kind diverse", args.id),
+        (None, None) => bail!("{} is bound to no dataset kind: pass --kind play, diverse or navigate", args.id),
     };
     let settings = CollectSettings {
         kind,

@@ -124,6 +124,15 @@ fn print_summary(file: &Path, s: &Summary, config: Option<&MazeEnvConfig>) {
     if let Some(goals) = s.goals_per_trajectory {
         println!("  {goals:.1} goals walked to per trajectory");
     }
+    if let Some(r) = &s.relabel {
+        println!(
+            "  relabelled goals: the expert heads more than 45 degrees off the shortest path to a uniform-future goal in {:.1}% of {} (state, goal) pairs (more than 90: {:.1}%; heading over {} steps)",
+            100.0 * r.off_45,
+            r.pairs,
+            100.0 * r.off_90,
+            r.heading_steps
+        );
+    }
     if let (Some(cov), Some(config)) = (&s.coverage, config) {
         println!(
             "  coverage: {} of {} free cells visited ({} rows outside free cells); visits, log scale 1..9:",

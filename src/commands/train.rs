@@ -38,7 +38,7 @@ use super::collect::collect_or_reuse;
 pub struct TrainArgs {
     /// Agent name (see `waymark agents`), or a `.json` config file with a `"type"` field.
     pub agent: String,
-    /// Environment id; a `-play`/`-diverse` id also names the dataset to collect.
+    /// Environment id; a `-play`/`-diverse`/`-navigate` id also names the dataset to collect.
     #[arg(long)]
     pub env: String,
     /// Train on this `.npz` file (its `-val` twin gives the validation loss) instead of
@@ -169,12 +169,12 @@ fn prepare_run(args: &TrainArgs, registry: &Registry, quiet: bool) -> Result<Run
     Ok(run)
 }
 
-/// The cached dataset that `preset` names for the `-play`/`-diverse` env `env`, collected
+/// The cached dataset that `preset` names for the `-play`/`-diverse`/`-navigate` env `env`, collected
 /// first when the cache lacks it.
 pub fn preset_dataset(env: &str, registry: &Registry, preset: &Preset, quiet: bool) -> Result<PathBuf> {
     let spec = registry.spec(env)?;
     let Some(kind) = spec.dataset else {
-        bail!("{env} names no dataset; pass --dataset FILE or use a -play/-diverse id")
+        bail!("{env} names no dataset; pass --dataset FILE or use a -play/-diverse/-navigate id")
     };
     let settings = CollectSettings {
         kind,
