@@ -67,20 +67,18 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = Cli::parse();
-    let result = waymark_registry::Registry::load(&cli.maze_file).map_err(anyhow::Error::from).and_then(|registry| {
-        match cli.command {
-            Command::Envs { command } => commands::envs::run(command, &registry),
-            Command::Maze { command } => commands::maze::run(command, &registry),
-            Command::Rollout(args) => commands::rollout::run(args, &registry),
-            Command::Replay(args) => commands::replay::run(args, &registry),
-            Command::Collect(args) => commands::collect::run(args, &registry),
-            Command::Dataset { command } => commands::dataset::run(command, &registry),
-            Command::Train(args) => commands::train::run(args, &registry),
-            Command::Eval(args) => commands::eval::run(args, &registry),
-            Command::Bench(args) => commands::bench::run(args, &registry, &cli.maze_file),
-            Command::Agents { name } => commands::agents::run_agents(name),
-            Command::Presets { command } => commands::agents::run_presets(command),
-        }
+    let result = waymark_registry::Registry::load(&cli.maze_file).map_err(anyhow::Error::from).and_then(|registry| match cli.command {
+        Command::Envs { command } => commands::envs::run(command, &registry),
+        Command::Maze { command } => commands::maze::run(command, &registry),
+        Command::Rollout(args) => commands::rollout::run(args, &registry),
+        Command::Replay(args) => commands::replay::run(args, &registry),
+        Command::Collect(args) => commands::collect::run(args, &registry),
+        Command::Dataset { command } => commands::dataset::run(command, &registry),
+        Command::Train(args) => commands::train::run(args, &registry),
+        Command::Eval(args) => commands::eval::run(args, &registry),
+        Command::Bench(args) => commands::bench::run(args, &registry, &cli.maze_file),
+        Command::Agents { name } => commands::agents::run_agents(name),
+        Command::Presets { command } => commands::agents::run_presets(command),
     });
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -138,10 +138,7 @@ pub fn parse_seeds(s: &str) -> Result<Vec<u64>> {
             (seed, seed)
         };
         let len = u128::from(end_inclusive - start) + 1;
-        ensure!(
-            seeds.len() as u128 + len <= MAX_SEEDS as u128,
-            "the seed list `{spec}` has more than {MAX_SEEDS} seeds"
-        );
+        ensure!(seeds.len() as u128 + len <= MAX_SEEDS as u128, "the seed list `{spec}` has more than {MAX_SEEDS} seeds");
         for seed in start..=end_inclusive {
             ensure!(seen.insert(seed), "seed {seed} appears twice in the seed list `{spec}`");
             seeds.push(seed);
@@ -171,13 +168,8 @@ fn check_name(what: &str, name: &str) -> Result<()> {
         check_name(what, eval)?;
         return check_name(what, train);
     }
-    if let Some((column, c)) =
-        name.chars().enumerate().find(|(_, c)| !(c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.' | ':' | '/')))
-    {
-        bail!(
-            "{what} `{name}` has {c:?} at column {}; names use ASCII letters, digits, '_', '-', '.', ':' and '/'",
-            column + 1
-        );
+    if let Some((column, c)) = name.chars().enumerate().find(|(_, c)| !(c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.' | ':' | '/'))) {
+        bail!("{what} `{name}` has {c:?} at column {}; names use ASCII letters, digits, '_', '-', '.', ':' and '/'", column + 1);
     }
     Ok(())
 }
@@ -432,9 +424,9 @@ impl Shard {
             bail!("shard `{spec}` is not of the form `I/N` (shard I of N, 0-based), e.g. `0/4`");
         };
         let number = |part: &str, what: &str| -> Result<usize> {
-            part.trim().parse().map_err(|_| {
-                anyhow::anyhow!("the {what} `{}` of shard `{spec}` is not a non-negative integer; write e.g. `0/4`", part.trim())
-            })
+            part.trim()
+                .parse()
+                .map_err(|_| anyhow::anyhow!("the {what} `{}` of shard `{spec}` is not a non-negative integer; write e.g. `0/4`", part.trim()))
         };
         Shard::new(number(i, "index")?, number(n, "count")?)
     }
@@ -572,17 +564,11 @@ pub fn write_cell(dir: &Path, result: &CellResult) -> Result<PathBuf> {
 /// Reads and checks one cell file; errors when its content is not the cell its name says.
 pub fn read_cell(path: &Path) -> Result<CellResult> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let result: CellResult = serde_json::from_str(&text)
-        .with_context(|| format!("parsing {} (delete it to rerun the cell)", path.display()))?;
+    let result: CellResult = serde_json::from_str(&text).with_context(|| format!("parsing {} (delete it to rerun the cell)", path.display()))?;
     result.check().with_context(|| format!("checking {}", path.display()))?;
     let expected = result.cell().file_name();
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    ensure!(
-        name == expected,
-        "{} holds the result of {}, whose file is named {expected}; was it renamed?",
-        path.display(),
-        result.cell()
-    );
+    ensure!(name == expected, "{} holds the result of {}, whose file is named {expected}; was it renamed?", path.display(), result.cell());
     Ok(result)
 }
 
@@ -676,7 +662,9 @@ impl TableEntry {
     /// of one value says nothing), with `(n/planned)` appended when seeds are missing
     /// (`52.3 ± 4.1 (2/3)`), and [`MISSING`] when none is finished.
     pub fn render(&self) -> String {
-        let (Some(mean), Some(std)) = (self.mean, self.std) else { return MISSING.to_string() };
+        let (Some(mean), Some(std)) = (self.mean, self.std) else {
+            return MISSING.to_string();
+        };
         let spread = if self.n > 1 { format!(" ± {std:.1}") } else { String::new() };
         let missing = if self.n < self.planned { format!(" ({}/{})", self.n, self.planned) } else { String::new() };
         format!("{mean:.1}{spread}{missing}")
@@ -779,10 +767,7 @@ impl Table {
         let mut md = format!("| env | {} |\n", self.agents.join(" | "));
         md.push_str(&format!("|---|{}\n", "---|".repeat(self.agents.len())));
         for (row, env) in self.envs.iter().enumerate() {
-            let cells: Vec<String> = self.entries[row * self.agents.len()..(row + 1) * self.agents.len()]
-                .iter()
-                .map(TableEntry::render)
-                .collect();
+            let cells: Vec<String> = self.entries[row * self.agents.len()..(row + 1) * self.agents.len()].iter().map(TableEntry::render).collect();
             md.push_str(&format!("| {env} | {} |\n", cells.join(" | ")));
         }
         let (done, planned) = self.progress();
@@ -1251,8 +1236,7 @@ mod tests {
         let root = TempDir::new("merge");
         let p = plan(&["gcbc", "hiql"], &["m", "l"], &[0, 1]);
         let shards = [root.0.join("shard0"), root.0.join("shard1")];
-        let all: Vec<CellResult> =
-            p.cells().iter().enumerate().map(|(i, c)| result(&c.agent, &c.env, c.seed, i as f64 / 10.0)).collect();
+        let all: Vec<CellResult> = p.cells().iter().enumerate().map(|(i, c)| result(&c.agent, &c.env, c.seed, i as f64 / 10.0)).collect();
         for (index, dir) in shards.iter().enumerate() {
             p.save_or_check(dir).unwrap();
             for cell in p.shard_cells(Shard::new(index, 2).unwrap()) {

@@ -39,8 +39,8 @@ use anyhow::{Context, bail, ensure};
 use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
 use rerun::{
-    ApplicationId, Boxes3D, LineStrips3D, Points3D, RecordingStream, RecordingStreamBuilder, Scalars,
-    SeriesLines, TextDocument, TextLog, TimeColumn, ViewCoordinates, components::FillMode, datatypes::Rgba32,
+    ApplicationId, Boxes3D, LineStrips3D, Points3D, RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, TextDocument, TextLog, TimeColumn,
+    ViewCoordinates, components::FillMode, datatypes::Rgba32,
 };
 use waymark_agents::AgentEvent;
 use waymark_datasets::fsutil::temp_path;
@@ -176,12 +176,10 @@ impl Recorder {
     /// Starts a recording that will end up at `path`, with the env spec (a JSON document) and
     /// the tool versions embedded as static text documents.
     pub fn create(path: &Path, app_id: &str, spec_json: &str) -> anyhow::Result<Recorder> {
-        serde_json::from_str::<serde_json::Value>(spec_json)
-            .context("the env spec to embed in the recording is not valid JSON")?;
+        serde_json::from_str::<serde_json::Value>(spec_json).context("the env spec to embed in the recording is not valid JSON")?;
         ensure!(path.file_name().is_some(), "recording path {} does not name a file", path.display());
         let temp_path = temp_path(path);
-        let app_id = ApplicationId::try_new(app_id)
-            .with_context(|| format!("{app_id:?} cannot be a rerun application id"))?;
+        let app_id = ApplicationId::try_new(app_id).with_context(|| format!("{app_id:?} cannot be a rerun application id"))?;
         // `enabled(true)`: the user asked for a file, so the `RERUN=off` switch must not
         // silently turn it into a no-op.
         let stream = RecordingStreamBuilder::new(app_id)
@@ -217,10 +215,7 @@ impl Recorder {
     /// blue (rare) to red (most visited), with the count as label, in `/dataset/coverage`.
     pub fn log_dataset(&self, grid: &MazeGrid, paths: &[Vec<[f64; 2]>], visits: &[Vec<u64>]) -> anyhow::Result<()> {
         let strips = paths.iter().map(|p| p.iter().map(|&xy| lifted(xy, FLAT_PATH_Z as f32)).collect::<Vec<_>>());
-        self.stream.log_static(
-            "dataset/paths",
-            &LineStrips3D::new(strips).with_radii([PATH_RADIUS / 2.0]).with_colors([TORSO_COLOR]),
-        )?;
+        self.stream.log_static("dataset/paths", &LineStrips3D::new(strips).with_radii([PATH_RADIUS / 2.0]).with_colors([TORSO_COLOR]))?;
         let max = visits.iter().flatten().copied().max().unwrap_or(0).max(1);
         let cells: Vec<(CellIdx, u64)> = grid.free_cells().map(|(i, j)| ((i, j), visits[i][j])).collect();
         let half_cell = (CELL_SIZE / 2.0) as f32;
@@ -259,10 +254,7 @@ impl Recorder {
         }
         let action_dim = episode.actions.first().map_or(0, Vec::len);
         if let Some(k) = episode.actions.iter().position(|a| a.len() != action_dim) {
-            bail!(
-                "episode {index}: action {k} has {} numbers but action 0 has {action_dim}",
-                episode.actions[k].len()
-            );
+            bail!("episode {index}: action {k} has {} numbers but action 0 has {action_dim}", episode.actions[k].len());
         }
         let root = format!("episodes/{index}");
         let positions: Vec<[f32; 3]> = episode
@@ -274,11 +266,8 @@ impl Recorder {
                 [x as f32, y as f32, z as f32]
             })
             .collect();
-        let outcome = if episode.success {
-            format!("reached the goal in {} steps", episode.steps)
-        } else {
-            format!("failed after {} steps", episode.steps)
-        };
+        let outcome =
+            if episode.success { format!("reached the goal in {} steps", episode.steps) } else { format!("failed after {} steps", episode.steps) };
 
         // Static: what the episode looked like as a whole.
         self.stream.log_static(
@@ -290,9 +279,7 @@ impl Recorder {
                 // 100 overlapping labels near the start cell are unreadable; hovering shows them.
                 .with_show_labels(false),
         )?;
-        for (name, xy, color) in
-            [("start", episode.start_xy, START_COLOR), ("goal", episode.goal_xy, GOAL_COLOR)]
-        {
+        for (name, xy, color) in [("start", episode.start_xy, START_COLOR), ("goal", episode.goal_xy, GOAL_COLOR)] {
             self.stream.log_static(
                 format!("{root}/{name}"),
                 &Points3D::new([lifted(xy, MARKER_RADIUS)])
@@ -313,21 +300,11 @@ impl Recorder {
 
         // Per step: one column send per entity. Styling is static so it is stored once.
         let torso = format!("{root}/torso");
-        self.stream.log_static(
-            torso.as_str(),
-            &Points3D::update_fields().with_radii([TORSO_RADIUS]).with_colors([TORSO_COLOR]),
-        )?;
-        self.stream.send_columns(
-            torso.as_str(),
-            [step_column(positions.len())],
-            Points3D::new(positions).columns_of_unit_batches()?,
-        )?;
+        self.stream.log_static(torso.as_str(), &Points3D::update_fields().with_radii([TORSO_RADIUS]).with_colors([TORSO_COLOR]))?;
+        self.stream.send_columns(torso.as_str(), [step_column(positions.len())], Points3D::new(positions).columns_of_unit_batches()?)?;
         if !episode.subgoals.is_empty() {
             let subgoal = format!("{root}/subgoal");
-            self.stream.log_static(
-                subgoal.as_str(),
-                &Points3D::update_fields().with_radii([WAYPOINT_RADIUS]).with_colors([SUBGOAL_COLOR]),
-            )?;
+            self.stream.log_static(subgoal.as_str(), &Points3D::update_fields().with_radii([WAYPOINT_RADIUS]).with_colors([SUBGOAL_COLOR]))?;
             self.stream.send_columns(
                 subgoal.as_str(),
                 [step_column(episode.subgoals.len())],
@@ -339,15 +316,11 @@ impl Recorder {
         self.send_step_series(&format!("{root}/torso_z"), &episode.torso_z)?;
         if action_dim > 0 {
             let action = format!("{root}/action");
-            self.stream.log_static(
-                action.as_str(),
-                &SeriesLines::new().with_names((0..action_dim).map(|d| format!("a{d}"))),
-            )?;
+            self.stream.log_static(action.as_str(), &SeriesLines::new().with_names((0..action_dim).map(|d| format!("a{d}"))))?;
             self.stream.send_columns(
                 action.as_str(),
                 [step_column(episode.actions.len())],
-                Scalars::new(episode.actions.iter().flatten().copied())
-                    .columns(std::iter::repeat_n(action_dim, episode.actions.len()))?,
+                Scalars::new(episode.actions.iter().flatten().copied()).columns(std::iter::repeat_n(action_dim, episode.actions.len()))?,
             )?;
         }
 
@@ -358,11 +331,7 @@ impl Recorder {
             [episode_time()],
             Scalars::new([f64::from(u8::from(episode.success))]).columns_of_unit_batches()?,
         )?;
-        self.stream.send_columns(
-            "summary/steps",
-            [episode_time()],
-            Scalars::new([episode.steps as f64]).columns_of_unit_batches()?,
-        )?;
+        self.stream.send_columns("summary/steps", [episode_time()], Scalars::new([episode.steps as f64]).columns_of_unit_batches()?)?;
         Ok(())
     }
 
@@ -402,7 +371,11 @@ impl Recorder {
             if drawn.iter().any(|e| e.points.len() > 1) {
                 self.stream.log_static(entity.as_str(), &LineStrips3D::update_fields().with_radii([PATH_RADIUS]).with_colors([PLAN_COLOR]))?;
                 let strips = drawn.iter().map(|e| e.points.iter().map(lift).collect::<Vec<_>>());
-                self.stream.send_columns(entity.as_str(), [steps(&drawn)], LineStrips3D::new(strips).with_labels(labels).columns_of_unit_batches()?)?;
+                self.stream.send_columns(
+                    entity.as_str(),
+                    [steps(&drawn)],
+                    LineStrips3D::new(strips).with_labels(labels).columns_of_unit_batches()?,
+                )?;
             } else {
                 self.stream.log_static(entity.as_str(), &Points3D::update_fields().with_radii([MARKER_RADIUS]).with_colors([PLAN_COLOR]))?;
                 let points = drawn.iter().map(|e| lift(&e.points[0]));
@@ -461,15 +434,12 @@ impl Recorder {
 
     /// Writes everything out, reporting any write error, and moves the file to its final name.
     pub fn finish(mut self) -> anyhow::Result<()> {
-        self.stream
-            .flush_blocking()
-            .with_context(|| format!("writing recording {}", self.temp_path.display()))?;
+        self.stream.flush_blocking().with_context(|| format!("writing recording {}", self.temp_path.display()))?;
         // The file sink writes the footer (chunk manifest) only when it shuts down; without
         // it viewers still read the file but lose random access.
         self.stream.finalize_deferred_sinks();
-        std::fs::rename(&self.temp_path, &self.final_path).with_context(|| {
-            format!("moving recording {} to {}", self.temp_path.display(), self.final_path.display())
-        })?;
+        std::fs::rename(&self.temp_path, &self.final_path)
+            .with_context(|| format!("moving recording {} to {}", self.temp_path.display(), self.final_path.display()))?;
         self.committed = true;
         Ok(())
     }
@@ -506,15 +476,15 @@ pub struct RecordedEntity {
 /// to inspect a recording without a viewer.
 pub fn read_recording(path: &Path) -> anyhow::Result<BTreeMap<String, RecordedEntity>> {
     let file = File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
-    let messages = DecoderApp::decode_eager(BufReader::new(file))
-        .with_context(|| format!("{} is not a rerun recording", path.display()))?;
+    let messages = DecoderApp::decode_eager(BufReader::new(file)).with_context(|| format!("{} is not a rerun recording", path.display()))?;
     let text_component = TextDocument::descriptor_text().component;
     let mut entities: BTreeMap<String, RecordedEntity> = BTreeMap::new();
     for message in messages {
         let message = message.with_context(|| format!("decoding recording {}", path.display()))?;
-        let LogMsg::ArrowMsg(_, arrow_msg) = message else { continue };
-        let chunk = Chunk::from_arrow_msg(&arrow_msg)
-            .with_context(|| format!("decoding a data chunk of {}", path.display()))?;
+        let LogMsg::ArrowMsg(_, arrow_msg) = message else {
+            continue;
+        };
+        let chunk = Chunk::from_arrow_msg(&arrow_msg).with_context(|| format!("decoding a data chunk of {}", path.display()))?;
         let entity = entities.entry(chunk.entity_path().to_string()).or_default();
         entity.rows += chunk.num_rows();
         entity.timelines.extend(chunk.timelines().keys().map(ToString::to_string));
@@ -555,13 +525,10 @@ fn readme() -> String {
 fn cell_marker(grid: &MazeGrid, cell: CellIdx, name: &str, color: Rgba32) -> Boxes3D {
     let [x, y] = grid.cell_center(cell);
     let half_cell = (CELL_SIZE / 2.0) as f32;
-    Boxes3D::from_centers_and_half_sizes(
-        [[x as f32, y as f32, FLOOR_MARKER_HALF_HEIGHT]],
-        [[half_cell, half_cell, FLOOR_MARKER_HALF_HEIGHT]],
-    )
-    .with_colors([color])
-    .with_fill_mode(FillMode::Solid)
-    .with_labels([format!("{name} cell {cell:?}")])
+    Boxes3D::from_centers_and_half_sizes([[x as f32, y as f32, FLOOR_MARKER_HALF_HEIGHT]], [[half_cell, half_cell, FLOOR_MARKER_HALF_HEIGHT]])
+        .with_colors([color])
+        .with_fill_mode(FillMode::Solid)
+        .with_labels([format!("{name} cell {cell:?}")])
 }
 
 /// A point at `xy`, raised so a sphere of `radius` sits on the floor.

@@ -1,7 +1,7 @@
 //! `waymark collect` and `waymark dataset inspect|validate` end to end, through the built binary.
 
 mod common;
-use common::{json, stderr, waymark, TempDir};
+use common::{TempDir, json, stderr, waymark};
 
 use std::path::Path;
 

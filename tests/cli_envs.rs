@@ -10,7 +10,8 @@ use std::process::{Command, Output};
 use serde_json::Value;
 
 const BUILTIN_MAZES: [&str; 4] = ["medium", "large", "ultra", "extreme"];
-const FAMILIES: [&str; 6] = ["antmaze", "antmaze-play", "antmaze-diverse", "random-antmaze", "pointmaze", "random-pointmaze"];
+const FAMILIES: [&str; 8] =
+    ["antmaze", "antmaze-play", "antmaze-diverse", "antmaze-navigate", "random-antmaze", "pointmaze", "pointmaze-navigate", "random-pointmaze"];
 
 /// The binary with `args`, without any `WAYMARK_MAZES` the test runner may have.
 fn waymark(args: &[&str]) -> Command {
@@ -52,12 +53,9 @@ fn envs_list_has_every_family_of_every_builtin_maze() {
     assert_eq!(rows.len(), BUILTIN_MAZES.len() * FAMILIES.len());
     for maze in BUILTIN_MAZES {
         for family in FAMILIES {
-            let row = rows
-                .iter()
-                .find(|r| r["maze"] == maze && r["family"] == family)
-                .unwrap_or_else(|| panic!("no {family} env for {maze}"));
+            let row = rows.iter().find(|r| r["maze"] == maze && r["family"] == family).unwrap_or_else(|| panic!("no {family} env for {maze}"));
             assert!(row["file"].is_null());
-            let robot = if family.ends_with("pointmaze") { "point" } else { "ant" };
+            let robot = if family.contains("pointmaze") { "point" } else { "ant" };
             assert_eq!(row["robot"], robot);
         }
     }
@@ -67,6 +65,8 @@ fn envs_list_has_every_family_of_every_builtin_maze() {
     }
     let play = rows.iter().find(|r| r["id"] == "antmaze-medium-play-v0").unwrap();
     assert_eq!(play["dataset"], "play");
+    let navigate = rows.iter().find(|r| r["id"] == "pointmaze-large-navigate-v0").unwrap();
+    assert_eq!(navigate["dataset"], "navigate");
 
     let text = run(&mut waymark(&["envs", "list"]));
     assert!(String::from_utf8_lossy(&text.stdout).contains("pointmaze-extreme-v0"));
@@ -139,8 +139,7 @@ fn maze_file_and_maze_dir_register_their_ids() {
     assert_eq!(valid["ok"], true);
     assert_eq!(valid["ids"].as_array().unwrap().len(), FAMILIES.len());
 
-    let described =
-        json_of(&mut waymark(&["--maze-file", path_str(&corridor), "envs", "describe", "antmaze-corridor-v0", "--json"]));
+    let described = json_of(&mut waymark(&["--maze-file", path_str(&corridor), "envs", "describe", "antmaze-corridor-v0", "--json"]));
     assert_eq!((described["rows"].as_u64(), described["cols"].as_u64()), (Some(4), Some(6)));
     assert_eq!(described["file"], path_str(&corridor));
 

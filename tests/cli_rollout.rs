@@ -6,8 +6,8 @@ use common::TempDir;
 use std::path::PathBuf;
 use std::process::Command;
 
-use waymark_datasets::npy::{self, Array2};
 use waymark::record::read_recording;
+use waymark_datasets::npy::{self, Array2};
 
 fn waymark(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_waymark")).args(args).output().expect("run waymark")
@@ -23,9 +23,7 @@ fn oracle_beats_random_and_records_every_episode() {
     let tmp = TempDir::new("rollout");
     let dir = tmp.0.clone();
     let rrd = dir.join("r.rrd");
-    let oracle = json(&waymark(&[
-        "rollout", "antmaze-medium-v0", "--episodes", "3", "--json", "--record", rrd.to_str().unwrap(),
-    ]));
+    let oracle = json(&waymark(&["rollout", "antmaze-medium-v0", "--episodes", "3", "--json", "--record", rrd.to_str().unwrap()]));
     assert_eq!(oracle["success_rate"], 1.0, "{oracle}");
     assert_eq!(oracle["spec"]["id"], "antmaze-medium-v0");
     let entities = read_recording(&rrd).unwrap();
@@ -55,8 +53,16 @@ fn replay_reproduces_a_state_and_rejects_bad_input() {
     npy::write_file(&actions, &Array2 { rows: 3, cols: 2, data: vec![1.0, 0.0, 1.0, 0.0, 0.0, -1.0] }).unwrap();
     let run = |acts: &PathBuf| {
         waymark(&[
-            "replay", "pointmaze-medium-v0", "--qpos0", "0,0", "--qvel0", "0 0",
-            "--actions", acts.to_str().unwrap(), "--out", out.to_str().unwrap(),
+            "replay",
+            "pointmaze-medium-v0",
+            "--qpos0",
+            "0,0",
+            "--qvel0",
+            "0 0",
+            "--actions",
+            acts.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
         ])
     };
     assert!(run(&actions).status.success());

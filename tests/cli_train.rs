@@ -2,7 +2,7 @@
 //! resuming a killed run, and a sharded benchmark merged into the table or run as parallel jobs.
 
 mod common;
-use common::{json, stderr, waymark, TempDir};
+use common::{TempDir, json, stderr, waymark};
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -110,9 +110,8 @@ fn a_killed_run_resumes_to_the_same_result() {
     let deadline = Instant::now() + Duration::from_secs(120);
     let checkpoints = killed.join("checkpoints");
     // A finished checkpoint, not the temporary file an atomic write renames into place.
-    let finished_checkpoint = |dir: &std::path::Path| {
-        std::fs::read_dir(dir).is_ok_and(|d| d.flatten().any(|e| e.file_name().to_string_lossy().ends_with(".safetensors")))
-    };
+    let finished_checkpoint =
+        |dir: &std::path::Path| std::fs::read_dir(dir).is_ok_and(|d| d.flatten().any(|e| e.file_name().to_string_lossy().ends_with(".safetensors")));
     while !finished_checkpoint(&checkpoints) {
         assert!(Instant::now() < deadline, "no checkpoint appeared");
         std::thread::sleep(Duration::from_millis(20));
@@ -156,7 +155,24 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     let out = tmp.0.join("bench");
     let out_s = out.to_str().unwrap();
     let bench = |shard: &str| {
-        let o = waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", "antmaze-medium-diverse-v0", "--seeds", "0..3", "--preset", &preset, "--out", out_s, "--shard", shard]);
+        let o = waymark(
+            &tmp.0,
+            &[
+                "bench",
+                "--agents",
+                "gcbc",
+                "--envs",
+                "antmaze-medium-diverse-v0",
+                "--seeds",
+                "0..3",
+                "--preset",
+                &preset,
+                "--out",
+                out_s,
+                "--shard",
+                shard,
+            ],
+        );
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         String::from_utf8_lossy(&o.stdout).into_owned()
     };
@@ -175,7 +191,24 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     // `--jobs 2`: the same matrix as two child processes of one thread each, into one dir,
     // with the table written at the end; every run ends bit-identical to the sharded one.
     let jobs = tmp.0.join("bench-jobs");
-    let o = waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", "antmaze-medium-diverse-v0", "--seeds", "0..3", "--preset", &preset, "--out", jobs.to_str().unwrap(), "--jobs", "2"]);
+    let o = waymark(
+        &tmp.0,
+        &[
+            "bench",
+            "--agents",
+            "gcbc",
+            "--envs",
+            "antmaze-medium-diverse-v0",
+            "--seeds",
+            "0..3",
+            "--preset",
+            &preset,
+            "--out",
+            jobs.to_str().unwrap(),
+            "--jobs",
+            "2",
+        ],
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("[job 0] bench: 2 of 3 cells in shard 0/2") && stdout.contains("[job 1] bench: 1 of 3 cells in shard 1/2"), "{stdout}");
@@ -194,11 +227,15 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
             assert_eq!(values(tensor), values(&b[name]), "seed {seed}: {name} differs between the sharded and the --jobs bench");
         }
     }
-    let o = waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", "antmaze-medium-diverse-v0", "--seeds", "0", "--preset", &preset, "--out", out_s, "--jobs", "0"]);
+    let o = waymark(
+        &tmp.0,
+        &["bench", "--agents", "gcbc", "--envs", "antmaze-medium-diverse-v0", "--seeds", "0", "--preset", &preset, "--out", out_s, "--jobs", "0"],
+    );
     assert!(stderr(&o).contains("--jobs 0"), "{}", stderr(&o));
 
     // Another matrix in the same out dir is refused.
-    let o = waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", "antmaze-large-diverse-v0", "--seeds", "0", "--preset", &preset, "--out", out_s]);
+    let o =
+        waymark(&tmp.0, &["bench", "--agents", "gcbc", "--envs", "antmaze-large-diverse-v0", "--seeds", "0", "--preset", &preset, "--out", out_s]);
     assert!(stderr(&o).contains("different"));
 
     // `EVAL@TRAIN`: the run trained for the diverse cell is evaluated again on the random tasks,
@@ -215,8 +252,10 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     }
     let table = std::fs::read_to_string(both.join("table.md")).unwrap();
     assert!(table.contains("| random-antmaze-medium-v0@antmaze-medium-diverse-v0 |") && table.contains("2/2 cells finished"), "{table}");
-    let cell: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(both.join("cells/gcbc__random-antmaze-medium-v0@antmaze-medium-diverse-v0__seed0.json")).unwrap()).unwrap();
+    let cell: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(both.join("cells/gcbc__random-antmaze-medium-v0@antmaze-medium-diverse-v0__seed0.json")).unwrap(),
+    )
+    .unwrap();
     assert_eq!(cell["per_task_success"].as_array().unwrap().len(), 4, "4 episodes over 4 of the 50 random pairs: {cell}");
     // The cell names the commit the binary was built from (the checkout's HEAD here).
     let head = Command::new("git").args(["rev-parse", "--short", "HEAD"]).current_dir(env!("CARGO_MANIFEST_DIR")).output().unwrap();
@@ -233,7 +272,10 @@ const U_MAZE: &str = "name = \"u\"\nepisode_steps = 300\neval_goal_in_play_goals
 fn u_maze_data(tmp: &TempDir) -> (String, String) {
     let maze = tmp.write("u.toml", U_MAZE).display().to_string();
     let data = tmp.0.join("u.npz").display().to_string();
-    json(&waymark(&tmp.0, &["--maze-file", &maze, "collect", "pointmaze-u-v0", "--kind", "diverse", "--episodes", "100", "--steps", "300", "--out", &data, "--json"]));
+    json(&waymark(
+        &tmp.0,
+        &["--maze-file", &maze, "collect", "pointmaze-u-v0", "--kind", "diverse", "--episodes", "100", "--steps", "300", "--out", &data, "--json"],
+    ));
     (maze, data)
 }
 
@@ -260,7 +302,24 @@ fn baselines_learn_to_reach_pointmaze_goals_from_many_starts() {
     for agent in ["gcbc", "gciql", "gcivl", "hiql", "hiql-norep"] {
         let run = tmp.0.join(format!("run-{agent}"));
         let run_s = run.to_str().unwrap();
-        json(&waymark(&tmp.0, &["--maze-file", maze, "train", agent, "--env", "pointmaze-u-v0", "--dataset", data, "--preset", preset.to_str().unwrap(), "--out", run_s, "--json"]));
+        json(&waymark(
+            &tmp.0,
+            &[
+                "--maze-file",
+                maze,
+                "train",
+                agent,
+                "--env",
+                "pointmaze-u-v0",
+                "--dataset",
+                data,
+                "--preset",
+                preset.to_str().unwrap(),
+                "--out",
+                run_s,
+                "--json",
+            ],
+        ));
         let record = run.join("eval.rrd");
         let eval = json(&waymark(&tmp.0, &["--maze-file", maze, "eval", run_s, "--env", tasks, "--record", record.to_str().unwrap(), "--json"]));
         let rate = eval["success_rate"].as_f64().unwrap();
@@ -290,10 +349,28 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     );
     let run = tmp.0.join("run");
     let run_s = run.to_str().unwrap();
-    json(&waymark(&tmp.0, &["--maze-file", maze, "train", "qphil", "--env", "pointmaze-u-v0", "--dataset", data, "--preset", preset.to_str().unwrap(), "--out", run_s, "--json"]));
+    json(&waymark(
+        &tmp.0,
+        &[
+            "--maze-file",
+            maze,
+            "train",
+            "qphil",
+            "--env",
+            "pointmaze-u-v0",
+            "--dataset",
+            data,
+            "--preset",
+            preset.to_str().unwrap(),
+            "--out",
+            run_s,
+            "--json",
+        ],
+    ));
     let rows: Vec<serde_json::Value> =
         std::fs::read_to_string(run.join("metrics.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    let stage = |split: &str, key: &str| -> Vec<f64> { rows.iter().filter(|r| r["split"] == split).map(|r| r["metrics"][key].as_f64().unwrap()).collect() };
+    let stage =
+        |split: &str, key: &str| -> Vec<f64> { rows.iter().filter(|r| r["split"] == split).map(|r| r["metrics"][key].as_f64().unwrap()).collect() };
     let tokenizer_loss = stage("prepare/tokenizer", "tokenizer/loss");
     assert!(tokenizer_loss.len() >= 10 && tokenizer_loss.last() < tokenizer_loss.first(), "{tokenizer_loss:?}");
     assert_eq!(stage("prepare/tokenizer", "tokenizer/codes_used").last(), Some(&6.0));
@@ -307,7 +384,24 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     assert!(*val_value.last().unwrap() < 5.0 * train_value.last().unwrap() + 1.0, "{train_value:?} vs {val_value:?}");
     // Training again resumes from the last checkpoint: the fitted tokenizer and planner are
     // restored, not fitted again.
-    let again = json(&waymark(&tmp.0, &["--maze-file", maze, "train", "qphil", "--env", "pointmaze-u-v0", "--dataset", data, "--preset", preset.to_str().unwrap(), "--out", run_s, "--json"]));
+    let again = json(&waymark(
+        &tmp.0,
+        &[
+            "--maze-file",
+            maze,
+            "train",
+            "qphil",
+            "--env",
+            "pointmaze-u-v0",
+            "--dataset",
+            data,
+            "--preset",
+            preset.to_str().unwrap(),
+            "--out",
+            run_s,
+            "--json",
+        ],
+    ));
     assert_eq!(again["resumed_from"], 3000);
     let rows_after = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap().lines().filter(|l| l.contains("prepare/")).count();
     assert_eq!(rows_after, rows.iter().filter(|r| r["split"].as_str().unwrap().starts_with("prepare/")).count());

@@ -21,15 +21,18 @@ fn straight_episode(index: usize, points: usize, action_dim: usize) -> EpisodeTr
         start_xy: [0.0, 0.0],
         goal_xy: [20.0, 20.0],
         torso_z: vec![0.75; xy.len()],
-        actions: (1..points)
-            .map(|k| (0..action_dim).map(|d| ((k + d) as f64 * 0.1).sin()).collect())
-            .collect(),
+        actions: (1..points).map(|k| (0..action_dim).map(|d| ((k + d) as f64 * 0.1).sin()).collect()).collect(),
         waypoints: vec![[4.0, 0.0], [8.0, 0.0]],
         subgoals: (1..points).map(|k| [0.2 * k as f64 + 1.0, 0.5]).collect(),
         values: (1..points).map(|k| k as f64 - points as f64).collect(),
         events: vec![
             AgentEvent { step: 0, kind: "plan", label: "plan [1, 2]".into(), points: vec![[4.0, 0.0], [8.0, 0.0]] },
-            AgentEvent { step: 0, kind: "plan_misses_goal", label: "plan ends in landmark 2, the goal is in landmark 3".into(), points: vec![[8.0, 0.0]] },
+            AgentEvent {
+                step: 0,
+                kind: "plan_misses_goal",
+                label: "plan ends in landmark 2, the goal is in landmark 3".into(),
+                points: vec![[8.0, 0.0]],
+            },
             AgentEvent { step: 3, kind: "reached", label: "reached landmark 1".into(), points: vec![[4.0, 0.0]] },
         ],
         success: index.is_multiple_of(2),
@@ -56,9 +59,7 @@ fn recording_holds_maze_spec_and_episode() {
     assert_eq!(dir.file_names(), ["rollout.rrd"], "the temporary file must be renamed away");
 
     let entities = read_recording(&path).unwrap();
-    let entity = |name: &str| {
-        entities.get(name).unwrap_or_else(|| panic!("no entity {name}; found {:?}", entities.keys()))
-    };
+    let entity = |name: &str| entities.get(name).unwrap_or_else(|| panic!("no entity {name}; found {:?}", entities.keys()));
     let has = |name: &str, archetype: &str| {
         assert!(entity(name).archetypes.contains(archetype), "{name}: {:?}", entity(name).archetypes);
     };

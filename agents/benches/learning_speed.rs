@@ -12,7 +12,7 @@ use std::time::Instant;
 
 use candle_core::Tensor;
 use rand::RngExt;
-use waymark_agents::nn::{tensor, Activation, Adam, AdamConfig, Mlp, MlpSpec};
+use waymark_agents::nn::{Activation, Adam, AdamConfig, Mlp, MlpSpec, tensor};
 use waymark_envs::rng::rng_from_seed;
 
 const BATCH: usize = 1024;

@@ -14,8 +14,8 @@ use std::collections::HashMap;
 use candle_core::Tensor;
 use waymark_envs::rng::WaymarkRng;
 
-use crate::nn::goal_value::IvlBatch;
 use crate::nn::NnError;
+use crate::nn::goal_value::IvlBatch;
 use crate::preset::Preset;
 use crate::sampler::{GoalBatch, GoalSamplerConfig};
 
@@ -236,7 +236,14 @@ pub trait Agent: Send {
     fn start_episode(&self, _slot: usize) {}
     /// Actions for the episodes running in `slots`, one row each. Agents that keep a plan per
     /// episode (QPHIL) override this; the others act as [`Agent::act`].
-    fn act_episodes(&self, slots: &[usize], observations: &[f32], goals: &[f32], temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+    fn act_episodes(
+        &self,
+        slots: &[usize],
+        observations: &[f32],
+        goals: &[f32],
+        temperature: f64,
+        rng: &mut WaymarkRng,
+    ) -> Result<Vec<Vec<f32>>, AgentError> {
         self.act(observations, goals, slots.len(), temperature, rng)
     }
     /// The xy each episode in `slots` heads for now (HIQL's subgoal, QPHIL's landmark), for

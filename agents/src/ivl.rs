@@ -9,8 +9,8 @@
 use candle_core::{Tensor, Var};
 use waymark_envs::rng::WaymarkRng;
 
-use crate::agent::{concat_rows, rows_tensor, scalar_mean, AgentError, Metrics};
-use crate::nn::goal_value::{ivl_value_loss, IvlBatch};
+use crate::agent::{AgentError, Metrics, concat_rows, rows_tensor, scalar_mean};
+use crate::nn::goal_value::{IvlBatch, ivl_value_loss};
 use crate::nn::losses::awr_loss;
 use crate::nn::{GaussianPolicy, GaussianPolicyConfig, GoalValue, GoalValueConfig};
 
@@ -81,6 +81,8 @@ impl IvlLearner {
             (format!("{p}actor/loss"), scalar_mean(&actor_loss)?),
             (format!("{p}actor/advantage"), scalar_mean(&adv)?),
             (format!("{p}actor/awr_weight"), scalar_mean(&weights)?),
+            // The unweighted log-likelihood of the data's actions (OGBench's `bc_log_prob`).
+            (format!("{p}actor/bc_log_prob"), scalar_mean(&log_prob)?),
             (format!("{p}actor/std"), self.actor.mean_std()?),
         ];
         Ok(((value.loss + actor_loss)?, metrics))

@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{config_from_json, AgentConfig, AgentError};
+use crate::agent::{AgentConfig, AgentError, config_from_json};
 
 /// One training and evaluation budget.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -84,7 +84,12 @@ impl Preset {
     }
 
     fn validate(&self) -> Result<(), String> {
-        for (name, v) in [("train_steps", self.train_steps), ("log_every", self.log_every), ("validate_every", self.validate_every), ("checkpoint_every", self.checkpoint_every)] {
+        for (name, v) in [
+            ("train_steps", self.train_steps),
+            ("log_every", self.log_every),
+            ("validate_every", self.validate_every),
+            ("checkpoint_every", self.checkpoint_every),
+        ] {
             if v == 0 {
                 return Err(format!("{name} must be at least 1"));
             }

@@ -218,11 +218,8 @@ impl<'a> GoalSampler<'a> {
                 batch.low_goal_rows.push((i + k).min(end) as u32);
                 let traj_goal = self.future_row(i, c.actor_geom_sample, rng);
                 let random_goal = self.random_row(rng);
-                let (goal, target) = if rng.random::<f64>() < c.actor_p_randomgoal {
-                    (random_goal, (i + k).min(end))
-                } else {
-                    (traj_goal, (i + k).min(traj_goal))
-                };
+                let (goal, target) =
+                    if rng.random::<f64>() < c.actor_p_randomgoal { (random_goal, (i + k).min(end)) } else { (traj_goal, (i + k).min(traj_goal)) };
                 batch.high_goal_rows.push(goal as u32);
                 batch.high_target_rows.push(target as u32);
             }
@@ -291,13 +288,10 @@ mod tests {
         assert!((current - 0.2).abs() < 0.01, "current-state goals: {current}");
         // Same-trajectory future goals (current excluded) are 0.5; random goals land in the same
         // trajectory only 1/50 of the time.
-        let same_traj = b
-            .rows
-            .iter()
-            .zip(&b.value_goal_rows)
-            .filter(|&(&i, &g)| i != g && d.final_row(i as usize) == d.final_row(g as usize) && g > i)
-            .count() as f64
-            / n as f64;
+        let same_traj =
+            b.rows.iter().zip(&b.value_goal_rows).filter(|&(&i, &g)| i != g && d.final_row(i as usize) == d.final_row(g as usize) && g > i).count()
+                as f64
+                / n as f64;
         let expected = 0.5 + 0.3 * 0.5 / 50.0;
         assert!((same_traj - expected).abs() < 0.01, "future goals: {same_traj}, expected {expected}");
         // Rewards and masks follow success.
@@ -380,19 +374,14 @@ mod tests {
     #[test]
     fn high_level_random_goals_and_bad_configs() {
         let d = trajectories(&[100; 20]);
-        let config = GoalSamplerConfig {
-            actor_p_curgoal: 0.0,
-            actor_p_trajgoal: 0.7,
-            actor_p_randomgoal: 0.3,
-            subgoal_steps: Some(10),
-            ..Default::default()
-        };
+        let config =
+            GoalSamplerConfig { actor_p_curgoal: 0.0, actor_p_trajgoal: 0.7, actor_p_randomgoal: 0.3, subgoal_steps: Some(10), ..Default::default() };
         let b = draw(&d, config, 50_000);
         let random = (0..b.size)
             .filter(|&k| {
                 let i = b.rows[k] as usize;
-                b.high_target_rows[k] as usize == (i + 10).min(d.final_row(i))
-                    && d.final_row(b.high_goal_rows[k] as usize) != d.final_row(i)
+                // Goals stop one row before a trajectory's last (`goals_before_last_row`).
+                b.high_target_rows[k] as usize == (i + 10).min(d.final_row(i) - 1) && d.final_row(b.high_goal_rows[k] as usize) != d.final_row(i)
             })
             .count() as f64
             / b.size as f64;

@@ -14,10 +14,10 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{concat_rows, gradient_step, group_tensors, load_groups, NamedConfig};
+use waymark_agents::agent::{NamedConfig, concat_rows, gradient_step, group_tensors, load_groups};
 use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig};
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalInput, GoalSamplerConfig, Metrics, Preset};
-use waymark_envs::rng::{rng_from_seed, WaymarkRng};
+use waymark_envs::rng::{WaymarkRng, rng_from_seed};
 
 /// GCBC's settings; defaults are OGBench's (`gcbc`), [`GcbcConfig::paper`] the HIQL repository's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -10,12 +10,12 @@ use std::collections::HashMap;
 
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, BatchTensors, NamedConfig};
+use waymark_agents::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean};
 use waymark_agents::nn::goal_value::{mean_of, min_of, sum_of};
 use waymark_agents::nn::losses::{ddpg_bc_loss, expectile_loss};
 use waymark_agents::nn::{Activation, Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, Mlp, MlpSpec, ValueEnsemble};
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
-use waymark_envs::rng::{rng_from_seed, WaymarkRng};
+use waymark_envs::rng::{WaymarkRng, rng_from_seed};
 
 /// GCIQL's settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

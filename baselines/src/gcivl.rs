@@ -16,11 +16,11 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{gradient_step, group_tensors, load_groups, BatchTensors, NamedConfig};
+use waymark_agents::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups};
 use waymark_agents::ivl::{IvlInputs, IvlLearner, IvlSettings};
 use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig};
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
-use waymark_envs::rng::{rng_from_seed, WaymarkRng};
+use waymark_envs::rng::{WaymarkRng, rng_from_seed};
 
 /// GCIVL's settings; defaults are OGBench's (`gcivl`), [`GcivlConfig::paper`] the HIQL
 /// repository's.

@@ -29,12 +29,12 @@ use std::collections::HashMap;
 
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean, BatchTensors, NamedConfig};
+use waymark_agents::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean};
 use waymark_agents::nn::goal_value::{ivl_value_loss, length_normalize};
 use waymark_agents::nn::losses::awr_loss;
 use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalRepConfig, GoalValue, GoalValueConfig};
 use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
-use waymark_envs::rng::{rng_from_seed, WaymarkRng};
+use waymark_envs::rng::{WaymarkRng, rng_from_seed};
 
 /// HIQL's settings; defaults are OGBench's (`hiql`), [`HiqlConfig::paper`] the HIQL repository's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -75,12 +75,7 @@ impl Default for HiqlConfig {
             low_actor: GaussianPolicyConfig::ogbench(vec![512, 512, 512]),
             high_actor: GaussianPolicyConfig::ogbench(vec![512, 512, 512]),
             optimizer: AdamConfig::default(),
-            sampler: GoalSamplerConfig {
-                actor_p_trajgoal: 1.0,
-                actor_p_randomgoal: 0.0,
-                subgoal_steps: Some(25),
-                ..GoalSamplerConfig::default()
-            },
+            sampler: GoalSamplerConfig { actor_p_trajgoal: 1.0, actor_p_randomgoal: 0.0, subgoal_steps: Some(25), ..GoalSamplerConfig::default() },
             expectile: 0.7,
             low_temperature: 3.0,
             high_temperature: 3.0,
@@ -223,10 +218,12 @@ pub fn decode_subgoal(value: &GoalValue, observations: &[f32], z: &Tensor, half_
     let mut centres = vec![[0.0f32; 2]; rows];
     let mut spacing = 2.0 * half_width / (n - 1) as f32;
     for _pass in 0..2 {
-        let offsets = |c: [f32; 2]| (0..n * n).map(move |j| {
-            let (i, k) = ((j / n) as f32 - (n / 2) as f32, (j % n) as f32 - (n / 2) as f32);
-            [c[0] + i * spacing, c[1] + k * spacing]
-        });
+        let offsets = |c: [f32; 2]| {
+            (0..n * n).map(move |j| {
+                let (i, k) = ((j / n) as f32 - (n / 2) as f32, (j % n) as f32 - (n / 2) as f32);
+                [c[0] + i * spacing, c[1] + k * spacing]
+            })
+        };
         let mut states = Vec::with_capacity(rows * n * n * width);
         let mut candidates = Vec::with_capacity(states.capacity());
         for (row, centre) in observations.chunks(width).zip(&centres) {
@@ -291,7 +288,9 @@ impl Hiql {
 
     fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
         let t = BatchTensors::new(batch)?;
-        let Some(h) = &t.hierarchy else { return Err(AgentError::Invalid("HIQL's batches need subgoals (sampler.subgoal_steps)".into())) };
+        let Some(h) = &t.hierarchy else {
+            return Err(AgentError::Invalid("HIQL's batches need subgoals (sampler.subgoal_steps)".into()));
+        };
         let (obs, next_obs, actions) = (&t.observations, &t.next_observations, &t.actions);
         let (low_goals, high_goals, high_targets) = (&h.low_actor_goals, &h.high_actor_goals, &h.high_actor_targets);
         let value = self.value.as_ref();
@@ -309,22 +308,26 @@ impl Hiql {
         // Low policy: toward s_{t+k}, weighted by the one-step advantage for that subgoal.
         let low_adv = advantage(value, obs, next_obs, low_goals)?;
         let low_input = Tensor::cat(&[obs, &self.low_goal_input(obs, low_goals)?], 1)?;
-        let (low_loss, low_w) = awr_loss(&self.low_actor.log_prob(&low_input, actions)?, &low_adv, self.config.low_temperature)?;
+        let low_log_prob = self.low_actor.log_prob(&low_input, actions)?;
+        let (low_loss, low_w) = awr_loss(&low_log_prob, &low_adv, self.config.low_temperature)?;
 
         // High policy: the subgoal k steps ahead, weighted by how much nearer it is to g.
         let high_adv = advantage(value, obs, high_targets, high_goals)?;
         let high_input = Tensor::cat(&[obs, high_goals], 1)?;
         let target = subgoal_targets(value, obs, high_targets)?;
-        let (high_loss, high_w) = awr_loss(&self.high_actor.log_prob(&high_input, &target)?, &high_adv, self.config.high_temperature)?;
+        let high_log_prob = self.high_actor.log_prob(&high_input, &target)?;
+        let (high_loss, high_w) = awr_loss(&high_log_prob, &high_adv, self.config.high_temperature)?;
 
         metrics.extend([
             ("low_actor/loss".into(), scalar_mean(&low_loss)?),
             ("low_actor/advantage".into(), scalar_mean(&low_adv)?),
             ("low_actor/awr_weight".into(), scalar_mean(&low_w)?),
+            ("low_actor/bc_log_prob".into(), scalar_mean(&low_log_prob)?),
             ("low_actor/std".into(), self.low_actor.mean_std()?),
             ("high_actor/loss".into(), scalar_mean(&high_loss)?),
             ("high_actor/advantage".into(), scalar_mean(&high_adv)?),
             ("high_actor/awr_weight".into(), scalar_mean(&high_w)?),
+            ("high_actor/bc_log_prob".into(), scalar_mean(&high_log_prob)?),
             ("high_actor/std".into(), self.high_actor.mean_std()?),
         ]);
         let actors = (low_loss + high_loss)?;
@@ -379,7 +382,9 @@ impl Agent for Hiql {
     }
 
     fn value(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<f32>>, AgentError> {
-        let Some(v) = &self.value else { return Ok(None) };
+        let Some(v) = &self.value else {
+            return Ok(None);
+        };
         let values = v.mean_value_detached(&rows_tensor(observations, rows)?, &rows_tensor(goals, rows)?)?;
         Ok(Some(values.to_vec1::<f32>()?))
     }

@@ -12,7 +12,8 @@ use waymark_datasets::dataset::ends_from_lengths;
 use waymark_datasets::{Dataset, DatasetParts, Matrix};
 use waymark_envs::rng::rng_from_seed;
 
-const BASELINES: [&str; 11] = ["gcbc", "gcbc-paper", "gcbc-xy", "gciql", "gcivl", "gcivl-paper", "hgcbc", "hiql", "hiql-paper", "hiql-norep", "hiql-norep-paper"];
+const BASELINES: [&str; 11] =
+    ["gcbc", "gcbc-paper", "gcbc-xy", "gciql", "gcivl", "gcivl-paper", "hgcbc", "hiql", "hiql-paper", "hiql-norep", "hiql-norep-paper"];
 
 /// Three trajectories on a circle whose action is a smooth function of the state.
 fn circle_data() -> Dataset {
@@ -89,17 +90,31 @@ fn every_baseline_trains_and_its_state_round_trips() {
         }
         sampler.sample(128, &mut rng_from_seed(1), &mut batch);
         let last: HashMap<String, f64> = agent.validate(&batch).unwrap().into_iter().collect();
-        // Each network's loss falls on the same validation batch (the DDPG+BC actor loss is
-        // normalised by |Q| and need not fall; its fixed-std log-likelihood, at most -0.92 here,
-        // must rise).
+        // Each network learns on the same validation batch: value losses fall; actors fit the
+        // data, so the log-likelihood of its actions rises (an AWR loss weights it by
+        // exp(beta adv), which grows as the value learns, so the loss itself need not fall at
+        // OGBench's beta = 10; the DDPG+BC actor loss is normalised by |Q| and need not fall
+        // either). Plain BC's loss is that log-likelihood; with the std fixed at 1 (OGBench's
+        // `gcbc`) it cannot go below 0.5 ln(2 pi) = 0.92 per action dimension, so its excess over
+        // that floor must shrink.
+        let json = serde_json::to_value(&config).unwrap();
+        let fixed_std_bc = json["type"] == "gcbc" && json["actor"]["learned_log_std"] == false;
         for (key, before) in &first {
             let after = last[key];
             match key.as_str() {
-                "value/loss" | "critic/loss" => assert!(after < 0.7 * before, "{name} {key}: {before} -> {after}"),
-                "actor/loss" | "low_actor/loss" | "high_actor/loss" if name != "gciql" => {
+                "value/loss" | "critic/loss" => {
+                    assert!(after < 0.7 * before, "{name} {key}: {before} -> {after}")
+                }
+                "actor/loss" if fixed_std_bc => {
+                    let floor = 0.5 * (2.0 * std::f64::consts::PI).ln() * ctx.action_dim as f64;
+                    assert!(after - floor < 0.25 * (before - floor), "{name} {key}: {before} -> {after} (floor {floor})")
+                }
+                "actor/loss" if json["type"] == "gcbc" => {
                     assert!(after < before - 0.2, "{name} {key}: {before} -> {after}")
                 }
-                "actor/log_prob" => assert!(after > before + 0.02, "{name} {key}: {before} -> {after}"),
+                "actor/bc_log_prob" | "low_actor/bc_log_prob" | "high_actor/bc_log_prob" | "actor/log_prob" => {
+                    assert!(after > before + 0.02, "{name} {key}: {before} -> {after}")
+                }
                 _ => {}
             }
         }
@@ -139,7 +154,7 @@ fn hiql_norep_subgoals_are_state_offsets() {
 
 #[test]
 fn maze_settings_name_real_fields_and_reach_the_config() {
-    use waymark_agents::preset::{apply_maze_settings, MAZE_SETTINGS};
+    use waymark_agents::preset::{MAZE_SETTINGS, apply_maze_settings};
     let table: toml::Table = toml::from_str(MAZE_SETTINGS).unwrap();
     for (maze, agents) in &table {
         for agent in agents.as_table().unwrap().keys() {
@@ -192,7 +207,11 @@ fn a_preset_sets_every_network_of_an_agent() {
 fn a_representation_subgoal_decodes_to_the_place_it_represents() {
     use waymark_agents::nn::{GoalRepConfig, GoalValue, GoalValueConfig};
     let mut rng = rng_from_seed(3);
-    let config = GoalValueConfig { hidden: vec![32, 32], goal_rep: Some(GoalRepConfig { dim: 10, hidden: vec![32, 32], ..GoalRepConfig::default() }), members: 2 };
+    let config = GoalValueConfig {
+        hidden: vec![32, 32],
+        goal_rep: Some(GoalRepConfig { dim: 10, hidden: vec![32, 32], ..GoalRepConfig::default() }),
+        members: 2,
+    };
     let value = GoalValue::new(&config, 4, 4, &mut rng).unwrap();
     // Two states (xy plus two other values) and the places 0.3-1.1 m away whose representation
     // the high policy would propose.
@@ -218,7 +237,8 @@ fn a_representation_subgoal_decodes_to_the_place_it_represents() {
 #[test]
 fn named_configs_carry_their_sources_settings() {
     let get = |name: &str| serde_json::to_value(default_config(name).unwrap()).unwrap();
-    let actor = |json: &serde_json::Value, key: &str| (json[key]["activation"].clone(), json[key]["learned_log_std"].clone(), json[key]["hidden"].clone());
+    let actor =
+        |json: &serde_json::Value, key: &str| (json[key]["activation"].clone(), json[key]["learned_log_std"].clone(), json[key]["hidden"].clone());
     let ogbench_actor = (serde_json::json!("gelu"), serde_json::json!(false), serde_json::json!([512, 512, 512]));
     let paper_actor = (serde_json::json!("relu"), serde_json::json!(true), serde_json::json!([256, 256]));
     let (hiql, paper) = (get("hiql"), get("hiql-paper"));

@@ -8,8 +8,8 @@
 use std::time::Instant;
 
 use rand::RngExt;
-use waymark_datasets::collect::{collect, CollectSettings, DatasetKind};
-use waymark_datasets::{read_npz, write_npz, Dataset, DatasetParts, Matrix};
+use waymark_datasets::collect::{CollectSettings, DatasetKind, collect};
+use waymark_datasets::{Dataset, DatasetParts, Matrix, read_npz, write_npz};
 use waymark_envs::maze::builtin_maze;
 use waymark_envs::rng::{rng_from_seed, standard_normal};
 use waymark_envs::{MazeEnvConfig, Robot, TaskSet};

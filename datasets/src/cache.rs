@@ -43,10 +43,7 @@ pub fn cached_path(root: &Path, env_id: &str, settings: &CollectSettings) -> Pat
 /// The file at `path` holds exactly what collecting `env_id` with `settings` would produce
 /// (same env, same settings, same collector), and so does its validation twin.
 pub fn is_reusable(path: &Path, env_id: &str, env: &waymark_envs::MazeEnvConfig, settings: &CollectSettings) -> bool {
-    let matches = |p: &Path| {
-        npz::read_metadata(p).ok().flatten().is_some_and(|m: Metadata| {
-            m.env_id == env_id && &m.env == env && &m.collector == settings
-        })
-    };
+    let matches =
+        |p: &Path| npz::read_metadata(p).ok().flatten().is_some_and(|m: Metadata| m.env_id == env_id && &m.env == env && &m.collector == settings);
     matches(path) && matches(&npz::val_path(path))
 }

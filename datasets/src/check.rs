@@ -49,16 +49,7 @@ fn check(name: &'static str, passed: bool, detail: String) -> Check {
 /// Runs every check; `env` is the env the data claims to come from (checks that need it are
 /// skipped without one).
 pub fn validate(d: &Dataset, env: Option<&MazeEnvConfig>) -> Result<CheckReport, DatasetError> {
-    let mut checks = vec![check(
-        "arrays",
-        true,
-        format!(
-            "{} rows, observations {}, actions {}, all finite",
-            d.rows(),
-            d.obs_dim(),
-            d.action_dim()
-        ),
-    )];
+    let mut checks = vec![check("arrays", true, format!("{} rows, observations {}, actions {}, all finite", d.rows(), d.obs_dim(), d.action_dim()))];
     checks.push(check_jumps(d));
     checks.push(check_trajectories(d));
     checks.push(check_actions(d));
@@ -111,10 +102,7 @@ fn check_jumps(d: &Dataset) -> Check {
         .collect();
     let detail = match jumps.first() {
         None => format!("no position jump over {MAX_STEP_DISPLACEMENT} m inside a trajectory"),
-        Some(first) => format!(
-            "{} transitions jump over {MAX_STEP_DISPLACEMENT} m inside a trajectory, the first at row {first}",
-            jumps.len()
-        ),
+        Some(first) => format!("{} transitions jump over {MAX_STEP_DISPLACEMENT} m inside a trajectory, the first at row {first}", jumps.len()),
     };
     check("jumps only at trajectory ends", jumps.is_empty(), detail)
 }
@@ -123,7 +111,9 @@ fn check_trajectories(d: &Dataset) -> Check {
     let lengths: Vec<usize> = d.trajectories().map(|r| r.len()).collect();
     let (min, max) = (lengths.iter().min().copied().unwrap_or(0), lengths.iter().max().copied().unwrap_or(0));
     let summary = format!("{} trajectories of {min}..{max} rows", lengths.len());
-    let Some(meta) = &d.metadata else { return check("trajectory ends", true, summary) };
+    let Some(meta) = &d.metadata else {
+        return check("trajectory ends", true, summary);
+    };
     let c = &meta.collector;
     let episodes = match meta.split {
         Split::Train => c.episodes,
@@ -160,8 +150,7 @@ fn check_dims(d: &Dataset, env: &MazeEnv) -> Check {
 
 fn check_free_cells(d: &Dataset, config: &MazeEnvConfig) -> Check {
     let grid = &config.maze.grid;
-    let outside: Vec<usize> =
-        (0..d.rows()).filter(|&i| !grid.cell_of(xy(d, i)).is_some_and(|c| grid.is_free(c))).collect();
+    let outside: Vec<usize> = (0..d.rows()).filter(|&i| !grid.cell_of(xy(d, i)).is_some_and(|c| grid.is_free(c))).collect();
     let detail = match outside.first() {
         None => format!("all {} positions lie in free cells of {}", d.rows(), config.maze.name),
         Some(first) => format!("{} positions lie outside the free cells, the first at row {first}", outside.len()),
@@ -179,11 +168,7 @@ fn check_replay(d: &Dataset, qpos: &Matrix, qvel: &Matrix, env: &mut MazeEnv) ->
         let i = i as usize;
         env.set_state(&f64s(qpos.row(i)), &f64s(qvel.row(i)))?;
         let next = env.step_physics(&f64s(d.actions().row(i)))?;
-        let error = next
-            .iter()
-            .zip(d.observations().row(i + 1))
-            .map(|(a, &b)| (a - f64::from(b)).abs())
-            .fold(0.0, f64::max);
+        let error = next.iter().zip(d.observations().row(i + 1)).map(|(a, &b)| (a - f64::from(b)).abs()).fold(0.0, f64::max);
         if error > worst {
             (worst, worst_row) = (error, i);
         }
@@ -199,7 +184,7 @@ fn check_replay(d: &Dataset, qpos: &Matrix, qvel: &Matrix, env: &mut MazeEnv) ->
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::collect::{collect, CollectSettings, DatasetKind};
+    use crate::collect::{CollectSettings, DatasetKind, collect};
     use crate::dataset::DatasetParts;
     use waymark_envs::maze::builtin_maze;
     use waymark_envs::{Robot, TaskSet};
@@ -235,11 +220,7 @@ mod tests {
         // Actions changed after collection do not replay.
         let mut actions = d.actions().data().to_vec();
         actions.iter_mut().for_each(|a| *a = -*a);
-        let flipped = DatasetParts {
-            actions: Matrix::new(d.rows(), 8, actions).unwrap(),
-            trajectory_end: d.trajectory_end_flags(),
-            ..parts
-        };
+        let flipped = DatasetParts { actions: Matrix::new(d.rows(), 8, actions).unwrap(), trajectory_end: d.trajectory_end_flags(), ..parts };
         let report = validate(&Dataset::new(flipped, None).unwrap(), Some(&config)).unwrap();
         assert!(report.checks.iter().any(|c| c.name == "physics replays the data" && !c.passed), "{report:#?}");
 

@@ -19,10 +19,10 @@ use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use waymark_envs::maze::CellIdx;
-use waymark_envs::rng::{derive_seed, rng_from_seed, uniform, WaymarkRng};
+use waymark_envs::rng::{WaymarkRng, derive_seed, rng_from_seed, uniform};
 use waymark_envs::{EnvError, GaitParams, MazeEnv, MazeEnvConfig, MazeGrid, OracleNavigator};
 
-use crate::dataset::{ends_from_lengths, Dataset, DatasetParts, Matrix, Metadata, Split, FORMAT_VERSION};
+use crate::dataset::{Dataset, DatasetParts, FORMAT_VERSION, Matrix, Metadata, Split, ends_from_lengths};
 use crate::error::DatasetError;
 
 /// Bumped whenever the same settings would collect different data (v2: runs of fewer than ten

@@ -17,7 +17,9 @@ fn read_matrix(file: &File, key: &str) -> Result<Matrix, String> {
     let (rows, cols) = match ds.shape().as_slice() {
         [n] => (*n, 1),
         [r, c] => (*r, *c),
-        s => return Err(format!("'{key}' has shape {s:?}; one or two dimensions are expected")),
+        s => {
+            return Err(format!("'{key}' has shape {s:?}; one or two dimensions are expected"));
+        }
     };
     let data = ds.read_raw::<f32>().map_err(|e| format!("cannot read '{key}' as float32: {e}"))?;
     Matrix::new(rows, cols, data).map_err(|e| format!("'{key}': {e}"))

@@ -242,14 +242,11 @@ impl Dataset {
 
     /// Bytes this dataset holds in memory, index arrays included.
     pub fn memory_bytes(&self) -> usize {
-        self.matrices().map(Matrix::bytes).sum::<usize>()
-            + (self.final_row.len() + self.transition_rows.len()) * size_of::<u32>()
+        self.matrices().map(Matrix::bytes).sum::<usize>() + (self.final_row.len() + self.transition_rows.len()) * size_of::<u32>()
     }
 
     fn matrices(&self) -> impl Iterator<Item = &Matrix> {
-        [Some(&self.observations), Some(&self.actions), self.qpos.as_ref(), self.qvel.as_ref(), self.goals.as_ref()]
-            .into_iter()
-            .flatten()
+        [Some(&self.observations), Some(&self.actions), self.qpos.as_ref(), self.qvel.as_ref(), self.goals.as_ref()].into_iter().flatten()
     }
 }
 

@@ -23,7 +23,7 @@ pub mod npz;
 pub mod relabel;
 pub mod summary;
 
-pub use collect::{collect, CollectSettings, DatasetKind};
+pub use collect::{CollectSettings, DatasetKind, collect};
 pub use dataset::{Dataset, DatasetParts, Matrix, Metadata, Split};
 pub use error::DatasetError;
 pub use npz::{read_npz, read_npz_with_val, write_npz};

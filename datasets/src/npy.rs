@@ -32,10 +32,10 @@ impl Dtype {
             "|u1" => Dtype::U8,
             "<i4" => Dtype::I32,
             "<i8" => Dtype::I64,
-            d if d.starts_with("<U") => {
-                Dtype::Unicode(d[2..].parse().map_err(|_| format!("bad text dtype {d:?}"))?)
+            d if d.starts_with("<U") => Dtype::Unicode(d[2..].parse().map_err(|_| format!("bad text dtype {d:?}"))?),
+            d => {
+                return Err(format!("dtype {d:?} is not supported (use float32, float64, bool, uint8, int32 or int64)"));
             }
-            d => return Err(format!("dtype {d:?} is not supported (use float32, float64, bool, uint8, int32 or int64)")),
         })
     }
 
@@ -132,6 +132,10 @@ fn parse_header_dict(header: &str) -> Result<Header, String> {
         .filter(|s| !s.is_empty())
         .map(|s| s.parse::<usize>().map_err(|_| format!("has a bad shape entry {s:?}")))
         .collect::<Result<Vec<_>, _>>()?;
+    let bytes = shape.iter().try_fold(dtype.width(), |n, &d| n.checked_mul(d));
+    if bytes.is_none_or(|b| b > isize::MAX as usize) {
+        return Err(format!("has shape {shape:?}, more data than any file holds"));
+    }
     Ok(Header { dtype, shape })
 }
 
@@ -144,9 +148,24 @@ fn ensure_consumed(r: &mut impl Read, header: &Header) -> Result<(), String> {
     Ok(())
 }
 
+/// Values read per step of [`read_values`]: the most it allocates beyond the data present.
+const READ_CHUNK: usize = 1 << 20;
+
+/// `n` plain values, read in chunks so that the buffer grows only as data arrives: a header
+/// that claims more rows than the file holds is a "truncated" error, not an allocation of its
+/// claim (a `.npy` of a few bytes can claim terabytes).
+fn read_values<T: bytemuck::Pod>(r: &mut impl Read, n: usize) -> Result<Vec<T>, String> {
+    let mut values: Vec<T> = Vec::new();
+    while values.len() < n {
+        let filled = values.len();
+        values.resize(filled + (n - filled).min(READ_CHUNK), T::zeroed());
+        read_exact(r, bytemuck::cast_slice_mut(&mut values[filled..]), "data")?;
+    }
+    Ok(values)
+}
+
 fn read_payload(r: &mut impl Read, header: &Header) -> Result<Vec<u8>, String> {
-    let mut bytes = vec![0u8; header.payload_bytes()];
-    read_exact(r, &mut bytes, "data")?;
+    let bytes = read_values::<u8>(r, header.payload_bytes())?;
     ensure_consumed(r, header)?;
     Ok(bytes)
 }
@@ -159,8 +178,7 @@ fn le_chunks<const N: usize>(bytes: &[u8]) -> impl Iterator<Item = [u8; N]> + '_
 pub fn read_f32(r: &mut impl Read, header: &Header) -> Result<Vec<f32>, String> {
     if header.dtype == Dtype::F32 {
         // The common case reads straight into the result, without a second copy.
-        let mut data = vec![0f32; header.len()];
-        read_exact(r, bytemuck::cast_slice_mut(&mut data), "data")?;
+        let mut data = read_values::<f32>(r, header.len())?;
         if cfg!(target_endian = "big") {
             data.iter_mut().for_each(|v| *v = f32::from_bits(v.to_bits().swap_bytes()));
         }
@@ -197,7 +215,9 @@ pub fn read_flags(r: &mut impl Read, header: &Header) -> Result<Vec<bool>, Strin
 
 /// The payload of a 0-d or 1-element text array.
 pub fn read_text(r: &mut impl Read, header: &Header) -> Result<String, String> {
-    let Dtype::Unicode(_) = header.dtype else { return Err("is not a text array".into()) };
+    let Dtype::Unicode(_) = header.dtype else {
+        return Err("is not a text array".into());
+    };
     if header.len() != 1 {
         return Err(format!("holds {} strings; one is expected", header.len()));
     }
@@ -232,11 +252,7 @@ fn header_bytes(descr: &str, shape: &[usize]) -> Vec<u8> {
 pub fn write_f32(w: &mut impl Write, shape: &[usize], data: &[f32]) -> std::io::Result<()> {
     assert_eq!(shape.iter().product::<usize>(), data.len(), "array data does not match its shape");
     w.write_all(&header_bytes("<f4", shape))?;
-    if cfg!(target_endian = "big") {
-        data.iter().try_for_each(|v| w.write_all(&v.to_le_bytes()))
-    } else {
-        w.write_all(bytemuck::cast_slice(data))
-    }
+    if cfg!(target_endian = "big") { data.iter().try_for_each(|v| w.write_all(&v.to_le_bytes())) } else { w.write_all(bytemuck::cast_slice(data)) }
 }
 
 /// Writes a float64 array of `shape`.
@@ -304,6 +320,31 @@ mod tests {
 
     fn round_trip_header(bytes: &[u8]) -> Header {
         read_header(&mut &bytes[..]).unwrap()
+    }
+
+    /// A header may claim any size; reading allocates only what the bytes present hold.
+    #[test]
+    fn a_header_claiming_more_than_the_file_holds_is_an_error_not_an_allocation() {
+        for (descr, shape) in [("<f4", "(1000000000000, 29)"), ("<f8", "(4000000000, 8)"), ("|b1", "(900000000000,)")] {
+            let dict = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+            let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+            bytes.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+            bytes.extend_from_slice(dict.as_bytes());
+            bytes.extend_from_slice(&[0u8; 64]);
+            let mut r = &bytes[..];
+            let h = read_header(&mut r).unwrap();
+            let err = match h.dtype {
+                Dtype::Bool => read_flags(&mut r, &h).unwrap_err(),
+                _ => read_f32(&mut r, &h).unwrap_err(),
+            };
+            assert!(err.contains("truncated"), "{descr} {shape}: {err}");
+        }
+        // A shape whose size overflows is refused at the header.
+        let dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (18446744073709551615, 4), }";
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(dict.as_bytes());
+        assert!(read_header(&mut &bytes[..]).unwrap_err().contains("more data than any file holds"));
     }
 
     #[test]

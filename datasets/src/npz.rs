@@ -31,8 +31,7 @@ const METADATA_KEY: &str = "waymark_metadata";
 
 /// Writes `dataset` to `path` atomically (a temporary sibling, then a rename).
 pub fn write_npz(path: &Path, dataset: &Dataset) -> Result<(), DatasetError> {
-    write_atomic_with(path, |w| write_archive(w, dataset))
-        .map_err(|e| DatasetError::file(path, format!("cannot be written: {e}")))
+    write_atomic_with(path, |w| write_archive(w, dataset)).map_err(|e| DatasetError::file(path, format!("cannot be written: {e}")))
 }
 
 fn write_archive(w: &mut (impl Write + Seek), d: &Dataset) -> std::io::Result<()> {
@@ -71,8 +70,7 @@ enum Array {
 
 fn open_archive(path: &Path) -> Result<ZipArchive<BufReader<File>>, DatasetError> {
     let file = File::open(path).map_err(|e| DatasetError::file(path, format!("cannot be opened: {e}")))?;
-    ZipArchive::new(BufReader::new(file))
-        .map_err(|e| DatasetError::file(path, format!("is not a complete .npz (zip) archive: {e}")))
+    ZipArchive::new(BufReader::new(file)).map_err(|e| DatasetError::file(path, format!("is not a complete .npz (zip) archive: {e}")))
 }
 
 fn read_array<R: Read + Seek>(archive: &mut ZipArchive<R>, key: &str) -> Result<Array, String> {
@@ -96,17 +94,12 @@ fn read_array<R: Read + Seek>(archive: &mut ZipArchive<R>, key: &str) -> Result<
 /// Reads a native or OGBench `.npz` dataset.
 pub fn read_npz(path: &Path) -> Result<Dataset, DatasetError> {
     let archive = open_archive(path)?;
-    let names = archive
-        .file_names()
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| DatasetError::file(path, format!("has an unreadable zip directory: {e}")))?;
+    let names =
+        archive.file_names().collect::<Result<Vec<_>, _>>().map_err(|e| DatasetError::file(path, format!("has an unreadable zip directory: {e}")))?;
     let present: Vec<String> = names.iter().filter_map(|n| n.strip_suffix(".npy")).map(str::to_owned).collect();
     for required in ["observations", "actions", "terminals"] {
         if !present.iter().any(|k| k == required) {
-            return Err(DatasetError::file(
-                path,
-                format!("has no '{required}' array (it has: {})", present.join(", ")),
-            ));
+            return Err(DatasetError::file(path, format!("has no '{required}' array (it has: {})", present.join(", "))));
         }
     }
     let wanted = ["observations", "actions", "terminals", "qpos", "qvel", "goals", METADATA_KEY];
@@ -116,9 +109,7 @@ pub fn read_npz(path: &Path) -> Result<Dataset, DatasetError> {
         .par_iter()
         .map(|&key| {
             let mut archive = open_archive(path)?;
-            read_array(&mut archive, key)
-                .map(|a| (key, a))
-                .map_err(|problem| DatasetError::file(path, format!("array '{key}' {problem}")))
+            read_array(&mut archive, key).map(|a| (key, a)).map_err(|problem| DatasetError::file(path, format!("array '{key}' {problem}")))
         })
         .collect::<Result<Vec<_>, _>>()?;
     let mut parts = DatasetParts::default();
@@ -145,8 +136,8 @@ pub fn read_metadata(path: &Path) -> Result<Option<Metadata>, DatasetError> {
     if archive.index_for_name(&format!("{METADATA_KEY}.npy")).is_none() {
         return Ok(None);
     }
-    let Array::Text(json) = read_array(&mut archive, METADATA_KEY)
-        .map_err(|problem| DatasetError::file(path, format!("array '{METADATA_KEY}' {problem}")))?
+    let Array::Text(json) =
+        read_array(&mut archive, METADATA_KEY).map_err(|problem| DatasetError::file(path, format!("array '{METADATA_KEY}' {problem}")))?
     else {
         unreachable!("the metadata key reads as text")
     };
@@ -213,12 +204,8 @@ mod tests {
         let mut zip = ZipWriter::new(File::create(path).unwrap());
         let options = SimpleFileOptions::default().compression_method(CompressionMethod::Deflated);
         let obs: Vec<f32> = (0..rows * 29).map(|v| v as f32).collect();
-        let arrays: [(&str, usize, Vec<f32>); 4] = [
-            ("observations", 29, obs),
-            ("actions", 8, vec![0.1; rows * 8]),
-            ("qpos", 15, vec![0.2; rows * 15]),
-            ("qvel", 14, vec![0.3; rows * 14]),
-        ];
+        let arrays: [(&str, usize, Vec<f32>); 4] =
+            [("observations", 29, obs), ("actions", 8, vec![0.1; rows * 8]), ("qpos", 15, vec![0.2; rows * 15]), ("qvel", 14, vec![0.3; rows * 14])];
         for (key, cols, data) in arrays {
             zip.start_file(format!("{key}.npy"), options).unwrap();
             npy::write_f32(&mut zip, &[rows, cols], &data).unwrap();

@@ -11,9 +11,9 @@
 use rand::RngExt;
 use serde::Serialize;
 use std::collections::HashMap;
+use waymark_envs::MazeGrid;
 use waymark_envs::maze::{CellIdx, DistanceMap};
 use waymark_envs::rng::rng_from_seed;
-use waymark_envs::MazeGrid;
 
 use crate::dataset::Dataset;
 
@@ -31,8 +31,13 @@ const STANDING: f64 = 0.05;
 /// The figure `dataset inspect` reports.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RelabelConsistency {
-    /// Pairs with a heading (the expert moved), out of [`RELABEL_PAIRS`] drawn.
+    /// Pairs counted, out of [`RELABEL_PAIRS`] drawn: those whose expert moved and whose goal
+    /// was not already reached.
     pub pairs: usize,
+    /// Fraction of the drawn pairs whose goal lies within the success radius of the state:
+    /// already reached, so without a direction (an expert that stays at its goal, as D4RL's
+    /// does once there, makes many).
+    pub reached: f64,
     /// Fraction of them whose heading is more than 45 degrees off the shortest-path direction.
     pub off_45: f64,
     /// Fraction more than 90 degrees off (walking away from the goal's path).
@@ -63,8 +68,9 @@ fn angle_degrees(a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 /// The figure for `d` in `grid`, from [`RELABEL_PAIRS`] pairs drawn as GCBC draws its goals:
-/// a transition row, then a uniform future row of its trajectory. Deterministic (seed 0).
-pub fn relabel_consistency(d: &Dataset, grid: &MazeGrid) -> RelabelConsistency {
+/// a transition row, then a uniform future row of its trajectory; a goal within
+/// `success_radius` of the state counts as reached. Deterministic (seed 0).
+pub fn relabel_consistency(d: &Dataset, grid: &MazeGrid, success_radius: f64) -> RelabelConsistency {
     let xy = |i: usize| {
         let o = d.observations().row(i);
         [f64::from(o[0]), f64::from(o[1])]
@@ -72,20 +78,29 @@ pub fn relabel_consistency(d: &Dataset, grid: &MazeGrid) -> RelabelConsistency {
     let transitions = d.transition_rows();
     let mut rng = rng_from_seed(0);
     let mut maps: HashMap<CellIdx, DistanceMap> = HashMap::new();
-    let (mut pairs, mut off_45, mut off_90) = (0usize, 0usize, 0usize);
-    for _ in 0..if transitions.is_empty() { 0 } else { RELABEL_PAIRS } {
+    let (mut pairs, mut reached, mut off_45, mut off_90) = (0usize, 0usize, 0usize, 0usize);
+    let drawn = if transitions.is_empty() { 0 } else { RELABEL_PAIRS };
+    for _ in 0..drawn {
         let t = transitions[rng.random_range(0..transitions.len())] as usize;
         let end = d.final_row(t);
         let u: f64 = rng.random();
         let g = (((t + 1) as f64) * u + end as f64 * (1.0 - u)).round() as usize;
         let (here, later, goal) = (xy(t), xy((t + HEADING_STEPS).min(end)), xy(g));
+        if (goal[0] - here[0]).hypot(goal[1] - here[1]) <= success_radius {
+            reached += 1;
+            continue;
+        }
         let heading = [later[0] - here[0], later[1] - here[1]];
         if heading[0].hypot(heading[1]) < STANDING {
             continue;
         }
-        let Some(goal_cell) = grid.cell_of(goal).filter(|&c| grid.is_free(c)) else { continue };
+        let Some(goal_cell) = grid.cell_of(goal).filter(|&c| grid.is_free(c)) else {
+            continue;
+        };
         let distances = maps.entry(goal_cell).or_insert_with(|| grid.distance_map(goal_cell));
-        let Some(direction) = path_direction(grid, distances, here, goal) else { continue };
+        let Some(direction) = path_direction(grid, distances, here, goal) else {
+            continue;
+        };
         if direction[0].hypot(direction[1]) < 1e-9 {
             continue;
         }
@@ -94,14 +109,20 @@ pub fn relabel_consistency(d: &Dataset, grid: &MazeGrid) -> RelabelConsistency {
         off_45 += usize::from(angle > 45.0);
         off_90 += usize::from(angle > 90.0);
     }
-    let fraction = |n: usize| if pairs == 0 { 0.0 } else { n as f64 / pairs as f64 };
-    RelabelConsistency { pairs, off_45: fraction(off_45), off_90: fraction(off_90), heading_steps: HEADING_STEPS }
+    let fraction = |n: usize, of: usize| if of == 0 { 0.0 } else { n as f64 / of as f64 };
+    RelabelConsistency {
+        pairs,
+        reached: fraction(reached, drawn),
+        off_45: fraction(off_45, pairs),
+        off_90: fraction(off_90, pairs),
+        heading_steps: HEADING_STEPS,
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::{ends_from_lengths, DatasetParts, Matrix};
+    use crate::dataset::{DatasetParts, Matrix, ends_from_lengths};
 
     /// A corridor one cell high and 30 long (x from -4 to 112 m, cells 4 m wide).
     fn corridor() -> MazeGrid {
@@ -129,18 +150,21 @@ mod tests {
     fn a_walk_to_one_goal_is_consistent_and_a_u_turn_is_not() {
         let grid = corridor();
         let x0 = grid.cell_center((1, 1))[0];
-        let (n, speed) = (1000, 0.1);
+        // 0.05 m per step: 100 m, inside the corridor's 116.
+        let (n, speed) = (1000, 0.05);
         // Straight east for 2000 steps: every later state lies ahead.
         let straight: Vec<f64> = (0..=2 * n).map(|t| x0 + speed * t as f64).collect();
-        let fit = relabel_consistency(&walks(&[straight]), &grid);
+        let fit = relabel_consistency(&walks(&[straight]), &grid, 0.5);
         assert_eq!((fit.off_45, fit.off_90), (0.0, 0.0), "{fit:?}");
-        assert!(fit.pairs > RELABEL_PAIRS * 99 / 100, "{fit:?}");
+        // Only goals within 0.5 m (10 rows) of their state count as reached: about
+        // (10 / 2000) (ln(2000 / 10) + 1) = 3.1% of uniform-future draws.
+        assert!((fit.reached - 0.031).abs() < 0.01 && fit.pairs > RELABEL_PAIRS * 95 / 100, "{fit:?}");
         // East for n steps, then back west (a new goal on arrival). From row t < n of the first
         // leg, a uniform future row g lies behind the walker when g > 2n - t: a fraction
         // t / (2n - t) of its future. Averaged over all rows: (2 ln 2 - 1) / 2 = 0.193, every
         // such pair 180 degrees off.
         let u_turn: Vec<f64> = (0..=2 * n).map(|t| x0 + speed * (n as f64 - (n as f64 - t as f64).abs())).collect();
-        let fit = relabel_consistency(&walks(&[u_turn]), &grid);
+        let fit = relabel_consistency(&walks(&[u_turn]), &grid, 0.5);
         let expected = (2.0 * 2f64.ln() - 1.0) / 2.0;
         assert!((fit.off_45 - expected).abs() < 0.02, "{fit:?}, expected {expected}");
         assert!((fit.off_90 - fit.off_45).abs() < 0.01, "{fit:?}");
@@ -150,7 +174,12 @@ mod tests {
     fn standing_still_has_no_heading() {
         let grid = corridor();
         let x0 = grid.cell_center((1, 1))[0];
-        let fit = relabel_consistency(&walks(&[vec![x0; 500]]), &grid);
-        assert_eq!((fit.pairs, fit.off_45), (0, 0.0));
+        let fit = relabel_consistency(&walks(&[vec![x0; 500]]), &grid, 0.5);
+        assert_eq!((fit.pairs, fit.off_45, fit.reached), (0, 0.0, 1.0));
+        // Standing still far from every later state: no heading, so not counted either.
+        let mut away = vec![x0 + 20.0; 300];
+        away.extend((0..200).map(|t| x0 + 20.0 - 0.1 * t as f64));
+        let fit = relabel_consistency(&walks(&[away]), &grid, 0.5);
+        assert!(fit.pairs < RELABEL_PAIRS / 2, "{fit:?}");
     }
 }

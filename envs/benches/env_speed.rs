@@ -17,8 +17,8 @@ use std::time::Instant;
 
 use mujoco_rs::prelude::*;
 use rand::SeedableRng;
-use waymark_envs::maze::{builtin_maze, BUILTIN_MAZES};
-use waymark_envs::mjcf::{maze_mjcf, WallLayout};
+use waymark_envs::maze::{BUILTIN_MAZES, builtin_maze};
+use waymark_envs::mjcf::{WallLayout, maze_mjcf};
 use waymark_envs::oracle::{GaitParams, OracleNavigator};
 use waymark_envs::rng::{derive_seed, rng_from_seed};
 use waymark_envs::{AutoresetMode, Env, MazeEnv, MazeEnvConfig, ResetOptions, Robot, TaskSet, VectorEnv};
@@ -175,7 +175,9 @@ fn main() {
     println!("\n## 2. vector env: ant envs on medium, 1 thread vs {cores}, {ROUNDS} interleaved rounds\n");
     println!("The machine's speed drifts, so each round times one thread and then {cores} back to back;");
     println!("the speed-up is the median of the rounds' ratios.\n");
-    println!("| sub-envs | lock-steps per round | 1 thread steps/s (median) | {cores} threads steps/s (median) | speed-up (median) | speed-up per round |");
+    println!(
+        "| sub-envs | lock-steps per round | 1 thread steps/s (median) | {cores} threads steps/s (median) | speed-up (median) | speed-up per round |"
+    );
     println!("|---|---|---|---|---|---|");
     for envs in env_counts {
         let vsteps = (steps / 4 / envs).max(50);
@@ -191,7 +193,9 @@ fn main() {
     }
 
     println!("\n## 3. merged walls vs one box per wall cell (one thread, {steps} steps)\n");
-    println!("| maze | boxes per cell | merged | steps/s per cell | steps/s merged | speed-up | oracle paths: same success | mean / max xy gap (m) |");
+    println!(
+        "| maze | boxes per cell | merged | steps/s per cell | steps/s merged | speed-up | oracle paths: same success | mean / max xy gap (m) |"
+    );
     println!("|---|---|---|---|---|---|---|---|");
     for (maze, _) in BUILTIN_MAZES {
         let (per_cell, merged, n_cell, n_merged) = one.install(|| {

@@ -58,9 +58,7 @@ pub fn check_env(env: &mut dyn Env, seed: u64) -> Result<(), CheckFailure> {
 fn check_spaces(env: &dyn Env) -> Result<(), CheckFailure> {
     let (obs, act) = (env.observation_space(), env.action_space());
     ensure(obs.dim() > 0 && act.dim() > 0, "spaces", || "empty observation or action space".into())?;
-    ensure(act.low.iter().chain(&act.high).all(|v| v.is_finite()), "spaces", || {
-        "action bounds must be finite".into()
-    })?;
+    ensure(act.low.iter().chain(&act.high).all(|v| v.is_finite()), "spaces", || "action bounds must be finite".into())?;
     ensure(env.max_episode_steps() > 0 && env.num_tasks() > 0, "spaces", || "no steps or no tasks".into())
 }
 
@@ -142,9 +140,7 @@ fn check_truncation(env: &mut dyn Env, seed: u64) -> Result<(), CheckFailure> {
         if s.terminated {
             return Err(fail(check, format!("a zero-action episode reached the goal at step {t}")));
         }
-        ensure(s.truncated == (t == limit), check, || {
-            format!("truncated = {} at step {t} of a {limit}-step limit", s.truncated)
-        })?;
+        ensure(s.truncated == (t == limit), check, || format!("truncated = {} at step {t} of a {limit}-step limit", s.truncated))?;
     }
     let after = env.step(&zero);
     ensure(matches!(after, Err(EnvError::NeedsReset)), check, || format!("step after truncation gave {after:?}"))
@@ -170,14 +166,24 @@ mod tests {
         // An env that truncates one step late must fail the truncation check.
         struct Late(MazeEnv);
         impl Env for Late {
-            fn observation_space(&self) -> &BoxSpace { self.0.observation_space() }
-            fn action_space(&self) -> &BoxSpace { self.0.action_space() }
-            fn max_episode_steps(&self) -> usize { self.0.max_episode_steps() - 1 }
-            fn num_tasks(&self) -> usize { self.0.num_tasks() }
+            fn observation_space(&self) -> &BoxSpace {
+                self.0.observation_space()
+            }
+            fn action_space(&self) -> &BoxSpace {
+                self.0.action_space()
+            }
+            fn max_episode_steps(&self) -> usize {
+                self.0.max_episode_steps() - 1
+            }
+            fn num_tasks(&self) -> usize {
+                self.0.num_tasks()
+            }
             fn reset(&mut self, seed: Option<u64>, o: &ResetOptions) -> Result<(Vec<f64>, crate::Info), EnvError> {
                 self.0.reset(seed, o)
             }
-            fn step(&mut self, a: &[f64]) -> Result<crate::Step, EnvError> { self.0.step(a) }
+            fn step(&mut self, a: &[f64]) -> Result<crate::Step, EnvError> {
+                self.0.step(a)
+            }
         }
         let mut config = MazeEnvConfig::new(builtin_maze("medium").unwrap(), Robot::Point, TaskSet::D4rl);
         config.max_episode_steps = 20;

@@ -8,6 +8,7 @@
 //! - [`vector`]: many envs stepped in parallel,
 //! - [`checker`]: Gymnasium's `check_env`, for every registered env.
 
+pub mod checker;
 pub mod env;
 pub mod error;
 pub mod maze;
@@ -19,7 +20,6 @@ pub mod robot;
 pub mod space;
 pub mod tasks;
 pub mod vector;
-pub mod checker;
 
 pub use env::{Env, Info, ResetOptions, Step};
 pub use error::EnvError;

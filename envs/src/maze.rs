@@ -112,19 +112,14 @@ impl MazeGrid {
             let row = r + skip;
             let n = line.chars().count();
             if n != cols {
-                return Err(at(row, n.min(cols), format!(
-                    "row {r} has {n} cells but row 0 has {cols}: the grid must be rectangular"
-                )));
+                return Err(at(row, n.min(cols), format!("row {r} has {n} cells but row 0 has {cols}: the grid must be rectangular")));
             }
             for (c, ch) in line.chars().enumerate() {
-                let cell = Cell::from_symbol(ch).ok_or_else(|| at(row, c, format!(
-                    "unknown cell {ch:?}; use '#' wall, '.' free, 'S' start, 'G' goal, 'g' play goal"
-                )))?;
+                let cell = Cell::from_symbol(ch)
+                    .ok_or_else(|| at(row, c, format!("unknown cell {ch:?}; use '#' wall, '.' free, 'S' start, 'G' goal, 'g' play goal")))?;
                 let border = r == 0 || c == 0 || r + 1 == rows_text.len() || c + 1 == cols;
                 if border && cell != Cell::Wall {
-                    return Err(at(row, c, format!(
-                        "cell ({r}, {c}) is on the border and must be a wall '#': the outer wall must be closed"
-                    )));
+                    return Err(at(row, c, format!("cell ({r}, {c}) is on the border and must be a wall '#': the outer wall must be closed")));
                 }
                 match cell {
                     Cell::Start => starts.push((row, c, (r, c))),
@@ -142,9 +137,7 @@ impl MazeGrid {
             match found {
                 [(_, _, idx)] => Ok(*idx),
                 [] => Err(at(skip, 0, format!("the grid has no {what} cell '{sym}'; it needs exactly one"))),
-                [_, (line, col, _), ..] => Err(at(*line, *col, format!(
-                    "a second {what} cell '{sym}'; the grid needs exactly one"
-                ))),
+                [_, (line, col, _), ..] => Err(at(*line, *col, format!("a second {what} cell '{sym}'; the grid needs exactly one"))),
             }
         };
         let start = one(&starts, "start", 'S')?;
@@ -152,10 +145,11 @@ impl MazeGrid {
         let grid = MazeGrid { rows, cols, cells, start, goal };
         let dist = grid.bfs_distances(start);
         if let Some(cell) = grid.free_cells().find(|&c| dist[grid.index(c)].is_none()) {
-            return Err(at(cell.0 + skip, cell.1, format!(
-                "cell ({}, {}) cannot be reached from the start {:?}; wall it off or connect it",
-                cell.0, cell.1, start
-            )));
+            return Err(at(
+                cell.0 + skip,
+                cell.1,
+                format!("cell ({}, {}) cannot be reached from the start {:?}; wall it off or connect it", cell.0, cell.1, start),
+            ));
         }
         Ok(grid)
     }
@@ -191,9 +185,7 @@ impl MazeGrid {
 
     /// All non-wall cells, row by row.
     pub fn free_cells(&self) -> impl Iterator<Item = CellIdx> + '_ {
-        (0..self.rows)
-            .flat_map(move |i| (0..self.cols).map(move |j| (i, j)))
-            .filter(|&c| self.is_free(c))
+        (0..self.rows).flat_map(move |i| (0..self.cols).map(move |j| (i, j))).filter(|&c| self.is_free(c))
     }
 
     pub fn num_free(&self) -> usize {
@@ -265,10 +257,7 @@ impl MazeGrid {
 
     /// The longest shortest path between any two free cells.
     pub fn diameter(&self) -> u32 {
-        self.free_cells()
-            .map(|c| self.distance_map(c).dist.iter().flatten().copied().max().unwrap_or(0))
-            .max()
-            .unwrap_or(0)
+        self.free_cells().map(|c| self.distance_map(c).dist.iter().flatten().copied().max().unwrap_or(0)).max().unwrap_or(0)
     }
 
     /// The grid as text, row 0 first (the maze-file layout).
@@ -283,11 +272,7 @@ impl MazeGrid {
 
     /// One box per wall cell, `(centre xyz, half-size xyz)`: D4RL's layout.
     pub fn wall_boxes_per_cell(&self) -> Vec<WallBox> {
-        (0..self.rows)
-            .flat_map(|i| (0..self.cols).map(move |j| (i, j)))
-            .filter(|&c| !self.is_free(c))
-            .map(|c| WallBox::cells(self, c, c))
-            .collect()
+        (0..self.rows).flat_map(|i| (0..self.cols).map(move |j| (i, j))).filter(|&c| !self.is_free(c)).map(|c| WallBox::cells(self, c, c)).collect()
     }
 
     /// Wall cells merged into few boxes covering exactly the same volume: greedy maximal
@@ -436,23 +421,18 @@ impl MazeFile {
             let (line, column) = line_col(text, pos);
             (line, column)
         };
-        if raw.name.is_empty()
-            || !raw.name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
-        {
+        if raw.name.is_empty() || !raw.name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_') {
             let (line, column) = name_at();
-            return Err(MazeError { line, column, message: format!(
-                "name {:?} must be non-empty lowercase letters, digits or '_' (it becomes part of env ids)",
-                raw.name
-            ) });
+            return Err(MazeError {
+                line,
+                column,
+                message: format!("name {:?} must be non-empty lowercase letters, digits or '_' (it becomes part of env ids)", raw.name),
+            });
         }
         let span = raw.grid.span();
         // The value starts at the opening quotes; TOML drops a newline right after `"""`.
         let opening = &text[span.start..];
-        let quote_len = if opening.starts_with("\"\"\"") || opening.starts_with("'''") {
-            3
-        } else {
-            1
-        };
+        let quote_len = if opening.starts_with("\"\"\"") || opening.starts_with("'''") { 3 } else { 1 };
         let mut content_start = span.start + quote_len;
         if quote_len == 3 && text[content_start..].starts_with('\n') {
             content_start += 1;
@@ -471,9 +451,7 @@ impl MazeFile {
         if let Some(r) = raw.success_radius
             && !(r.is_finite() && r > 0.0)
         {
-            return Err(setting_error("success_radius", format!(
-                "success_radius must be a positive number of metres, got {r}"
-            )));
+            return Err(setting_error("success_radius", format!("success_radius must be a positive number of metres, got {r}")));
         }
         Ok(MazeFile {
             name: raw.name,
@@ -509,9 +487,10 @@ pub const BUILTIN_MAZES: [(&str, &str); 4] = [
 
 /// Parses one of [`BUILTIN_MAZES`].
 pub fn builtin_maze(name: &str) -> Option<MazeFile> {
-    BUILTIN_MAZES.iter().find(|(n, _)| *n == name).map(|(_, text)| {
-        MazeFile::parse(text).unwrap_or_else(|e| panic!("built-in maze {name} is invalid: {e}"))
-    })
+    BUILTIN_MAZES
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, text)| MazeFile::parse(text).unwrap_or_else(|e| panic!("built-in maze {name} is invalid: {e}")))
 }
 
 #[cfg(test)]
@@ -569,9 +548,8 @@ mod tests {
             for i in 0..g.rows() {
                 for j in 0..g.cols() {
                     let [x, y] = g.cell_center((i, j));
-                    let inside = merged.iter().filter(|b| {
-                        (x - b.center[0]).abs() < b.half_size[0] && (y - b.center[1]).abs() < b.half_size[1]
-                    }).count();
+                    let inside =
+                        merged.iter().filter(|b| (x - b.center[0]).abs() < b.half_size[0] && (y - b.center[1]).abs() < b.half_size[1]).count();
                     assert_eq!(inside, usize::from(!g.is_free((i, j))), "{name} ({i},{j})");
                 }
             }
@@ -610,8 +588,7 @@ mod tests {
         let e = MazeFile::parse("name = \"Bad Name\"\ngrid = \"#\"\n").unwrap_err();
         assert!(e.message.contains("lowercase"), "{e}");
 
-        let e = MazeFile::parse("name = \"t\"\nsuccess_radius = -1.0\ngrid = \"\"\"\n####\n#SG#\n####\n\"\"\"\n")
-            .unwrap_err();
+        let e = MazeFile::parse("name = \"t\"\nsuccess_radius = -1.0\ngrid = \"\"\"\n####\n#SG#\n####\n\"\"\"\n").unwrap_err();
         assert_eq!(e.line, 2, "{e}");
     }
 

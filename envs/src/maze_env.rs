@@ -6,14 +6,14 @@ use std::sync::Arc;
 use mujoco_rs::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{clip_action, Env, Info, ResetOptions, Step};
+use crate::env::{Env, Info, ResetOptions, Step, clip_action};
 use crate::error::EnvError;
-use crate::maze::{MazeFile, MazeGrid, CELL_SIZE};
-use crate::mjcf::{maze_mjcf, WallLayout};
-use crate::rng::{rng_from_seed, standard_normal, uniform, WaymarkRng};
+use crate::maze::{CELL_SIZE, MazeFile, MazeGrid};
+use crate::mjcf::{WallLayout, maze_mjcf};
+use crate::rng::{WaymarkRng, rng_from_seed, standard_normal, uniform};
 use crate::robot::Robot;
 use crate::space::BoxSpace;
-use crate::tasks::{TaskSet, D4RL_GOAL_NOISE};
+use crate::tasks::{D4RL_GOAL_NOISE, TaskSet};
 
 /// Everything that defines a maze env; serialisable, so a run can rebuild its env.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -140,9 +140,7 @@ impl MazeEnv {
     /// Number of wall geoms in the model (the geoms the MJCF generator names `wall_<k>`).
     pub fn num_wall_geoms(&self) -> usize {
         let model = self.data.model();
-        (0..model.ffi().ngeom as usize)
-            .filter(|&g| model.id_to_name(MjtObjBase::mjOBJ_GEOM, g).is_some_and(|n| n.starts_with("wall_")))
-            .count()
+        (0..model.ffi().ngeom as usize).filter(|&g| model.id_to_name(MjtObjBase::mjOBJ_GEOM, g).is_some_and(|n| n.starts_with("wall_"))).count()
     }
 
     /// Sets the physics state (for open-loop replay) and starts a fresh episode clock. The goal
@@ -150,11 +148,7 @@ impl MazeEnv {
     pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<Vec<f64>, EnvError> {
         let (nq, nv) = (self.qpos0.len(), self.data.qvel().len());
         if qpos.len() != nq || qvel.len() != nv {
-            return Err(EnvError::InvalidState(format!(
-                "qpos has {} numbers and qvel {}; this model needs {nq} and {nv}",
-                qpos.len(),
-                qvel.len()
-            )));
+            return Err(EnvError::InvalidState(format!("qpos has {} numbers and qvel {}; this model needs {nq} and {nv}", qpos.len(), qvel.len())));
         }
         if let Some(v) = qpos.iter().chain(qvel).find(|v| !v.is_finite()) {
             return Err(EnvError::InvalidState(format!("state contains {v}")));
@@ -251,14 +245,7 @@ impl MazeEnv {
         if self.config.robot == Robot::Ant {
             extras.insert("torso_z", self.data.qpos()[2]);
         }
-        Info {
-            success,
-            goal_xy: self.goal_xy,
-            goal_obs: self.goal_obs.clone(),
-            task: self.task,
-            elapsed_steps: self.elapsed,
-            extras,
-        }
+        Info { success, goal_xy: self.goal_xy, goal_obs: self.goal_obs.clone(), task: self.task, elapsed_steps: self.elapsed, extras }
     }
 
     fn draw_task(&mut self) -> ([f64; 2], [f64; 2]) {
@@ -266,10 +253,7 @@ impl MazeEnv {
         match &self.config.tasks {
             TaskSet::D4rl => {
                 let [gx, gy] = grid.cell_center(grid.goal());
-                let goal = [
-                    gx + uniform(&mut self.rng, 0.0, D4RL_GOAL_NOISE),
-                    gy + uniform(&mut self.rng, 0.0, D4RL_GOAL_NOISE),
-                ];
+                let goal = [gx + uniform(&mut self.rng, 0.0, D4RL_GOAL_NOISE), gy + uniform(&mut self.rng, 0.0, D4RL_GOAL_NOISE)];
                 (grid.cell_center(grid.start()), goal)
             }
             TaskSet::Cycle { pairs } => {
@@ -376,10 +360,7 @@ mod tests {
     #[test]
     fn wall_geoms_are_counted_from_the_model() {
         let maze = builtin_maze("medium").unwrap();
-        let wall_cells = (0..maze.grid.rows())
-            .flat_map(|i| (0..maze.grid.cols()).map(move |j| (i, j)))
-            .filter(|&c| !maze.grid.is_free(c))
-            .count();
+        let wall_cells = (0..maze.grid.rows()).flat_map(|i| (0..maze.grid.cols()).map(move |j| (i, j))).filter(|&c| !maze.grid.is_free(c)).count();
         for (layout, expected) in [(WallLayout::PerCell, wall_cells), (WallLayout::Merged, maze.grid.wall_boxes_merged().len())] {
             for robot in [Robot::Ant, Robot::Point] {
                 let config = MazeEnvConfig { walls: layout, ..MazeEnvConfig::new(maze.clone(), robot, TaskSet::D4rl) };

@@ -28,7 +28,7 @@ use std::f64::consts::{FRAC_PI_4, PI, TAU};
 use serde::{Deserialize, Serialize};
 
 use crate::maze::{CellIdx, MazeGrid};
-use crate::rng::{standard_normal, uniform, WaymarkRng};
+use crate::rng::{WaymarkRng, standard_normal, uniform};
 use crate::robot::Robot;
 
 /// Distance (m) to a path cell's centre at which the navigator moves on to the next cell.
@@ -234,8 +234,7 @@ impl AntGait {
             let phase = trot_phase + LEG_PHASES[leg];
             let hip_target = (p.hip_amplitude * swing[leg] * phase.cos()).clamp(-HIP_LIMIT, HIP_LIMIT);
             // Stance while sin(phase) > 0; in swing the ankle straightens to lift the foot.
-            let shin_down =
-                (p.stance_ankle - p.foot_lift * (-phase.sin()).max(0.0)).clamp(ANKLE_RANGE.0, ANKLE_RANGE.1);
+            let shin_down = (p.stance_ankle - p.foot_lift * (-phase.sin()).max(0.0)).clamp(ANKLE_RANGE.0, ANKLE_RANGE.1);
             let ankle_target = ANKLE_SIGNS[leg] * shin_down;
             for (k, target) in [hip_target, ankle_target].into_iter().enumerate() {
                 let joint = 2 * leg + k;
@@ -361,7 +360,7 @@ impl OracleNavigator {
 mod tests {
     use super::*;
     use crate::env::{Env, ResetOptions};
-    use crate::maze::{builtin_maze, MazeFile};
+    use crate::maze::{MazeFile, builtin_maze};
     use crate::maze_env::{MazeEnv, MazeEnvConfig};
     use crate::rng::rng_from_seed;
     use crate::tasks::TaskSet;
@@ -453,8 +452,7 @@ mod tests {
             assert!(lo <= field(&GaitParams::default()) && field(&GaitParams::default()) <= hi);
             let values: Vec<f64> = draws.iter().map(field).collect();
             assert!(values.iter().all(|v| (lo..=hi).contains(v)), "{lo}..{hi}");
-            let spread = values.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-                - values.iter().copied().fold(f64::INFINITY, f64::min);
+            let spread = values.iter().copied().fold(f64::NEG_INFINITY, f64::max) - values.iter().copied().fold(f64::INFINITY, f64::min);
             assert!(spread >= 0.9 * (hi - lo), "{lo}..{hi}: spread {spread}");
         }
     }

@@ -91,16 +91,14 @@ pub fn random_tasks_for(maze_name: &str, grid: &MazeGrid) -> Vec<TaskPair> {
     BUILTIN_RANDOM_TASKS
         .iter()
         .find(|(n, _)| *n == maze_name)
-        .map(|(_, text)| {
-            serde_json::from_str(text).unwrap_or_else(|e| panic!("built-in random tasks of {maze_name}: {e}"))
-        })
+        .map(|(_, text)| serde_json::from_str(text).unwrap_or_else(|e| panic!("built-in random tasks of {maze_name}: {e}")))
         .unwrap_or_else(|| random_task_pairs(grid, RANDOM_TASK_SEED, RANDOM_TASK_COUNT))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::maze::{builtin_maze, BUILTIN_MAZES};
+    use crate::maze::{BUILTIN_MAZES, builtin_maze};
 
     #[test]
     fn checked_in_random_tasks_follow_the_rule() {

@@ -97,11 +97,7 @@ impl<E: Env> VectorEnv<E> {
         if actions.len() != self.envs.len() {
             return Err(VectorError {
                 index: actions.len().min(self.envs.len()),
-                source: EnvError::InvalidOption(format!(
-                    "{} actions for {} sub-envs",
-                    actions.len(),
-                    self.envs.len()
-                )),
+                source: EnvError::InvalidOption(format!("{} actions for {} sub-envs", actions.len(), self.envs.len())),
             });
         }
         let mode = self.mode;

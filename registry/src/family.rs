@@ -61,30 +61,15 @@ impl Family {
     ];
 
     fn row(self) -> FamilyRow {
-        let row = |name, id_prefix, id_suffix, robot, random_tasks, dataset| FamilyRow {
-            name,
-            id_prefix,
-            id_suffix,
-            robot,
-            random_tasks,
-            dataset,
-        };
+        let row = |name, id_prefix, id_suffix, robot, random_tasks, dataset| FamilyRow { name, id_prefix, id_suffix, robot, random_tasks, dataset };
         match self {
             Family::Antmaze => row("antmaze", "antmaze-", "", Robot::Ant, false, None),
-            Family::AntmazePlay => {
-                row("antmaze-play", "antmaze-", "-play", Robot::Ant, false, Some(DatasetKind::Play))
-            }
-            Family::AntmazeDiverse => {
-                row("antmaze-diverse", "antmaze-", "-diverse", Robot::Ant, false, Some(DatasetKind::Diverse))
-            }
-            Family::AntmazeNavigate => {
-                row("antmaze-navigate", "antmaze-", "-navigate", Robot::Ant, false, Some(DatasetKind::Navigate))
-            }
+            Family::AntmazePlay => row("antmaze-play", "antmaze-", "-play", Robot::Ant, false, Some(DatasetKind::Play)),
+            Family::AntmazeDiverse => row("antmaze-diverse", "antmaze-", "-diverse", Robot::Ant, false, Some(DatasetKind::Diverse)),
+            Family::AntmazeNavigate => row("antmaze-navigate", "antmaze-", "-navigate", Robot::Ant, false, Some(DatasetKind::Navigate)),
             Family::RandomAntmaze => row("random-antmaze", "random-antmaze-", "", Robot::Ant, true, None),
             Family::Pointmaze => row("pointmaze", "pointmaze-", "", Robot::Point, false, None),
-            Family::PointmazeNavigate => {
-                row("pointmaze-navigate", "pointmaze-", "-navigate", Robot::Point, false, Some(DatasetKind::Navigate))
-            }
+            Family::PointmazeNavigate => row("pointmaze-navigate", "pointmaze-", "-navigate", Robot::Point, false, Some(DatasetKind::Navigate)),
             Family::RandomPointmaze => row("random-pointmaze", "random-pointmaze-", "", Robot::Point, true, None),
         }
     }
@@ -111,11 +96,7 @@ impl Family {
     /// The env config of `maze` in this family: the maze's own episode length and success radius.
     pub fn config(self, maze: &MazeFile) -> MazeEnvConfig {
         let row = self.row();
-        let tasks = if row.random_tasks {
-            TaskSet::Cycle { pairs: random_tasks_for(&maze.name, &maze.grid) }
-        } else {
-            TaskSet::D4rl
-        };
+        let tasks = if row.random_tasks { TaskSet::Cycle { pairs: random_tasks_for(&maze.name, &maze.grid) } } else { TaskSet::D4rl };
         MazeEnvConfig::new(maze.clone(), row.robot, tasks)
     }
 }
@@ -137,16 +118,19 @@ mod tests {
     #[test]
     fn ids_follow_the_family_patterns() {
         let ids: Vec<String> = Family::ALL.iter().map(|f| f.env_id("my_maze").unwrap().to_string()).collect();
-        assert_eq!(ids, [
-            "antmaze-my_maze-v0",
-            "antmaze-my_maze-play-v0",
-            "antmaze-my_maze-diverse-v0",
-            "antmaze-my_maze-navigate-v0",
-            "random-antmaze-my_maze-v0",
-            "pointmaze-my_maze-v0",
-            "pointmaze-my_maze-navigate-v0",
-            "random-pointmaze-my_maze-v0",
-        ]);
+        assert_eq!(
+            ids,
+            [
+                "antmaze-my_maze-v0",
+                "antmaze-my_maze-play-v0",
+                "antmaze-my_maze-diverse-v0",
+                "antmaze-my_maze-navigate-v0",
+                "random-antmaze-my_maze-v0",
+                "pointmaze-my_maze-v0",
+                "pointmaze-my_maze-navigate-v0",
+                "random-pointmaze-my_maze-v0",
+            ]
+        );
         assert!(Family::Antmaze.env_id("bad name").is_err());
     }
 }

@@ -20,9 +20,7 @@ pub struct EnvId {
 pub enum EnvIdError {
     #[error("the env id is empty; ids have the form `[namespace/]name-vN`, e.g. `antmaze-medium-v0`")]
     Empty,
-    #[error(
-        "env id `{id}` has no version: ids have the form `[namespace/]name-vN`, e.g. `{id}-v0`"
-    )]
+    #[error("env id `{id}` has no version: ids have the form `[namespace/]name-vN`, e.g. `{id}-v0`")]
     MissingVersion { id: String },
     #[error(
         "env id `{id}` has {character:?} at column {column}; names and namespaces use ASCII letters, \
@@ -127,14 +125,8 @@ mod tests {
         assert_eq!(e, EnvIdError::MissingVersion { id: "antmaze-medium".into() });
         assert!(e.to_string().contains("`antmaze-medium-v0`"), "{e}");
         assert!(matches!("antmaze-medium-vx".parse::<EnvId>(), Err(EnvIdError::MissingVersion { .. })));
-        assert_eq!(
-            "antmaze medium-v0".parse::<EnvId>(),
-            Err(EnvIdError::BadCharacter { id: "antmaze medium-v0".into(), character: ' ', column: 8 })
-        );
-        assert_eq!(
-            "a/b/c-v0".parse::<EnvId>(),
-            Err(EnvIdError::BadCharacter { id: "a/b/c-v0".into(), character: '/', column: 4 })
-        );
+        assert_eq!("antmaze medium-v0".parse::<EnvId>(), Err(EnvIdError::BadCharacter { id: "antmaze medium-v0".into(), character: ' ', column: 8 }));
+        assert_eq!("a/b/c-v0".parse::<EnvId>(), Err(EnvIdError::BadCharacter { id: "a/b/c-v0".into(), character: '/', column: 4 }));
         assert!(matches!("/maze-v0".parse::<EnvId>(), Err(EnvIdError::EmptyPart { part: "namespace", .. })));
         assert!(matches!("-v0".parse::<EnvId>(), Err(EnvIdError::EmptyPart { part: "name", .. })));
         assert!(matches!("maze-v01".parse::<EnvId>(), Err(EnvIdError::BadVersion { .. })));

@@ -14,5 +14,5 @@ mod suggest;
 
 pub use family::{DatasetKind, Family};
 pub use id::{EnvId, EnvIdError};
-pub use registry::{read_maze_file, MazeSource, RegisteredEnv, RegisteredMaze, Registry, RegistryError, MAZE_DIR_VAR};
+pub use registry::{MAZE_DIR_VAR, MazeSource, RegisteredEnv, RegisteredMaze, Registry, RegistryError, read_maze_file};
 pub use spec::EnvSpec;

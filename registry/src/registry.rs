@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 use thiserror::Error;
-use waymark_envs::maze::{builtin_maze, BUILTIN_MAZES};
+use waymark_envs::maze::{BUILTIN_MAZES, builtin_maze};
 use waymark_envs::{EnvError, MazeEnv, MazeError, MazeFile};
 
 use crate::family::Family;
@@ -132,11 +132,7 @@ pub struct RegisteredEnv<'a> {
 
 impl RegisteredEnv<'_> {
     pub fn spec(&self) -> EnvSpec {
-        EnvSpec {
-            id: self.id.to_string(),
-            config: self.family.config(&self.maze.maze),
-            dataset: self.family.dataset(),
-        }
+        EnvSpec { id: self.id.to_string(), config: self.family.config(&self.maze.maze), dataset: self.family.dataset() }
     }
 }
 
@@ -148,8 +144,7 @@ pub struct Registry {
 
 /// Reads and validates one maze file; errors name the file (and the line and column).
 pub fn read_maze_file(path: &Path) -> Result<MazeFile, RegistryError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|error| RegistryError::ReadMazeFile { path: path.to_path_buf(), error })?;
+    let text = std::fs::read_to_string(path).map_err(|error| RegistryError::ReadMazeFile { path: path.to_path_buf(), error })?;
     MazeFile::parse(&text).map_err(|error| RegistryError::MazeFile { path: path.to_path_buf(), error })
 }
 
@@ -159,9 +154,7 @@ impl Registry {
         let mut registry = Registry { mazes: Vec::new() };
         for (name, _) in BUILTIN_MAZES {
             let maze = builtin_maze(name).expect("BUILTIN_MAZES lists its own names");
-            registry
-                .register(maze, MazeSource::Builtin)
-                .unwrap_or_else(|e| panic!("built-in maze {name} does not register: {e}"));
+            registry.register(maze, MazeSource::Builtin).unwrap_or_else(|e| panic!("built-in maze {name} does not register: {e}"));
         }
         registry
     }
@@ -205,8 +198,7 @@ impl Registry {
 
     /// Reads, validates and registers a maze file. Registering the same file again is a no-op.
     pub fn register_file(&mut self, path: &Path) -> Result<&RegisteredMaze, RegistryError> {
-        let canonical = std::fs::canonicalize(path)
-            .map_err(|error| RegistryError::ReadMazeFile { path: path.to_path_buf(), error })?;
+        let canonical = std::fs::canonicalize(path).map_err(|error| RegistryError::ReadMazeFile { path: path.to_path_buf(), error })?;
         if let Some(k) = self.mazes.iter().position(|m| m.canonical_path.as_ref() == Some(&canonical)) {
             return Ok(&self.mazes[k]);
         }
@@ -219,12 +211,7 @@ impl Registry {
         self.push(maze, source, None)
     }
 
-    fn push(
-        &mut self,
-        maze: MazeFile,
-        source: MazeSource,
-        canonical_path: Option<PathBuf>,
-    ) -> Result<&RegisteredMaze, RegistryError> {
+    fn push(&mut self, maze: MazeFile, source: MazeSource, canonical_path: Option<PathBuf>) -> Result<&RegisteredMaze, RegistryError> {
         if let Some(k) = self.mazes.iter().position(|m| m.maze.name == maze.name) {
             // The very same maze (a built-in's own file, say) is already there: nothing to add.
             if self.mazes[k].maze == maze {
@@ -271,10 +258,7 @@ impl Registry {
         let parsed: EnvId = id.parse()?;
         self.envs().find(|env| *env.id == parsed).ok_or_else(|| {
             let known = self.ids();
-            RegistryError::UnknownId {
-                id: id.to_string(),
-                suggestions: nearest(id, known.iter().map(String::as_str), SUGGESTIONS),
-            }
+            RegistryError::UnknownId { id: id.to_string(), suggestions: nearest(id, known.iter().map(String::as_str), SUGGESTIONS) }
         })
     }
 
@@ -393,9 +377,7 @@ mod tests {
         assert_eq!(suggestions[0], "antmaze-medium-v0");
         assert!(e.to_string().contains("did you mean `antmaze-medium-v0`, "), "{e}");
 
-        let RegistryError::UnknownId { suggestions, .. } = registry.spec("antmaze-medium-v1").unwrap_err() else {
-            panic!()
-        };
+        let RegistryError::UnknownId { suggestions, .. } = registry.spec("antmaze-medium-v1").unwrap_err() else { panic!() };
         assert_eq!(suggestions[0], "antmaze-medium-v0");
 
         let e = registry.spec("antmaze-medium").unwrap_err();

@@ -5,7 +5,7 @@ use anyhow::Result;
 use clap::Subcommand;
 
 use waymark_agents::agent::{default_config, named_configs};
-use waymark_agents::preset::{Preset, BUILTIN, MAZE_SETTINGS};
+use waymark_agents::preset::{BUILTIN, MAZE_SETTINGS, Preset};
 
 /// Lists agents, or prints one agent's default config as JSON.
 pub fn run_agents(name: Option<String>) -> Result<()> {

@@ -8,14 +8,14 @@ use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 
-use waymark::matrix::{self, load_table, merge, parse_list, parse_seeds, write_cell, write_table, CellResult, Plan, Shard, Table};
+use waymark::matrix::{self, CellResult, Plan, Shard, Table, load_table, merge, parse_list, parse_seeds, write_cell, write_table};
 use waymark_registry::Registry;
 
-use super::eval::{evaluate, EvalArgs};
-use super::train::{preset_dataset, train, TrainArgs};
+use super::eval::{EvalArgs, evaluate};
+use super::train::{TrainArgs, preset_dataset, train};
 use waymark_agents::Preset;
 
 #[derive(Args)]
@@ -117,7 +117,16 @@ pub fn run(args: BenchArgs, registry: &Registry, maze_files: &[PathBuf]) -> Resu
         // the training it rests on, not the seconds this bench spent loading it.
         let train_seconds = trained.total_seconds;
         let eval_env = (cell.eval_env() != cell.train_env()).then(|| cell.eval_env().to_string());
-        let eval_args = EvalArgs { run: run_dir.clone(), episodes: None, env: eval_env, seed: 0, temperature: 0.0, record: None, overrides: Vec::new(), json: true };
+        let eval_args = EvalArgs {
+            run: run_dir.clone(),
+            episodes: None,
+            env: eval_env,
+            seed: 0,
+            temperature: 0.0,
+            record: None,
+            overrides: Vec::new(),
+            json: true,
+        };
         let (report, _) = evaluate(&eval_args, registry)?;
         let result = CellResult {
             agent: cell.agent.clone(),

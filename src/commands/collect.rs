@@ -4,13 +4,13 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{bail, Result};
+use anyhow::{Result, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use waymark_datasets::cache::{cached_path, data_dir, is_reusable};
-use waymark_datasets::collect::{collect, CollectSettings, DatasetKind, COLLECTOR_VERSION};
+use waymark_datasets::collect::{COLLECTOR_VERSION, CollectSettings, DatasetKind, collect};
 use waymark_datasets::npz::{val_path, write_npz};
 use waymark_registry::{EnvSpec, Registry};
 
@@ -150,23 +150,14 @@ pub struct CollectStats {
 
 /// Collects `settings` for `id` into `path` (and its `-val` twin) unless a finished file with
 /// the same env, settings and collector is there already (`None` then), or `force`.
-pub fn collect_or_reuse(
-    spec: &EnvSpec,
-    id: &str,
-    settings: &CollectSettings,
-    path: &Path,
-    force: bool,
-    quiet: bool,
-) -> Result<Option<CollectStats>> {
+pub fn collect_or_reuse(spec: &EnvSpec, id: &str, settings: &CollectSettings, path: &Path, force: bool, quiet: bool) -> Result<Option<CollectStats>> {
     if !force && is_reusable(path, id, &spec.config, settings) {
         return Ok(None);
     }
     let total = settings.episodes + settings.val_episodes();
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(total as u64) };
     bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes, {elapsed} (eta {eta})")
-            .expect("a valid template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes, {elapsed} (eta {eta})").expect("a valid template").progress_chars("=> "),
     );
     bar.set_message(format!("collecting {id} {}", settings.kind.name()));
     let start = Instant::now();

@@ -4,14 +4,14 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Result};
+use anyhow::{Result, bail};
 use clap::Subcommand;
 use serde::Serialize;
 
 use waymark::record::Recorder;
-use waymark_datasets::check::{ensure_fits, validate, CheckReport};
-use waymark_datasets::summary::{heat_map, summarize, Summary};
-use waymark_datasets::{read_dataset, Dataset};
+use waymark_datasets::check::{CheckReport, ensure_fits, validate};
+use waymark_datasets::summary::{Summary, heat_map, summarize};
+use waymark_datasets::{Dataset, read_dataset};
 use waymark_envs::MazeEnvConfig;
 use waymark_registry::Registry;
 
@@ -67,8 +67,7 @@ fn inspect(file: &Path, env: Option<&str>, record: Option<&Path>, json: bool, re
     if let Some(config) = &config {
         ensure_fits(file, &dataset, config)?;
     }
-    let grid = config.as_ref().map(|c| &c.maze.grid);
-    let summary = summarize(&dataset, grid);
+    let summary = summarize(&dataset, config.as_ref());
     if let Some(path) = record {
         let (Some(config), Some(coverage)) = (&config, &summary.coverage) else {
             bail!("{}: recording needs the maze; pass --env <id>", file.display())
@@ -97,26 +96,13 @@ fn print_summary(file: &Path, s: &Summary, config: Option<&MazeEnvConfig>) {
     println!("{}", file.display());
     if let Some(m) = &s.metadata {
         let c = &m.collector;
-        println!(
-            "  {} {} ({:?} split), seed {}, noise {}, collector v{}",
-            m.env_id,
-            c.kind.name(),
-            m.split,
-            c.seed,
-            c.noise,
-            c.collector_version
-        );
+        println!("  {} {} ({:?} split), seed {}, noise {}, collector v{}", m.env_id, c.kind.name(), m.split, c.seed, c.noise, c.collector_version);
     }
     println!(
         "  {} rows, {} transitions, {} trajectories of {}..{} rows",
         s.rows, s.transitions, s.trajectories, s.trajectory_rows[0], s.trajectory_rows[1]
     );
-    println!(
-        "  observation {}, action {}, {:.1} MB in memory",
-        s.obs_dim,
-        s.action_dim,
-        s.memory_bytes as f64 / 1e6
-    );
+    println!("  observation {}, action {}, {:.1} MB in memory", s.obs_dim, s.action_dim, s.memory_bytes as f64 / 1e6);
     let fmt = |v: &[f64]| v.iter().map(|x| format!("{x:+.2}")).collect::<Vec<_>>().join(" ");
     println!("  action mean {}", fmt(&s.actions.mean));
     println!("  action std  {}", fmt(&s.actions.std));
@@ -126,11 +112,12 @@ fn print_summary(file: &Path, s: &Summary, config: Option<&MazeEnvConfig>) {
     }
     if let Some(r) = &s.relabel {
         println!(
-            "  relabelled goals: the expert heads more than 45 degrees off the shortest path to a uniform-future goal in {:.1}% of {} (state, goal) pairs (more than 90: {:.1}%; heading over {} steps)",
+            "  relabelled goals: the expert heads more than 45 degrees off the shortest path to a uniform-future goal in {:.1}% of {} (state, goal) pairs (more than 90: {:.1}%; heading over {} steps); {:.1}% of the pairs drawn were already at their goal",
             100.0 * r.off_45,
             r.pairs,
             100.0 * r.off_90,
-            r.heading_steps
+            r.heading_steps,
+            100.0 * r.reached
         );
     }
     if let (Some(cov), Some(config)) = (&s.coverage, config) {

@@ -2,7 +2,7 @@
 
 use clap::Subcommand;
 use serde::Serialize;
-use waymark_envs::tasks::{TaskPair, D4RL_GOAL_NOISE};
+use waymark_envs::tasks::{D4RL_GOAL_NOISE, TaskPair};
 use waymark_envs::{Env, Robot, TaskSet};
 use waymark_registry::{DatasetKind, EnvSpec, Family, MazeSource, RegisteredEnv, Registry};
 
@@ -137,10 +137,7 @@ impl EnvDescription {
                 path_cells: grid.path_length(grid.start(), grid.goal()),
             },
             TaskSet::Cycle { pairs } => TaskDescription::Cycle {
-                pairs: pairs
-                    .iter()
-                    .map(|&pair| PairDescription { pair, path_cells: grid.path_length(pair.start_cell, pair.goal_cell) })
-                    .collect(),
+                pairs: pairs.iter().map(|&pair| PairDescription { pair, path_cells: grid.path_length(pair.start_cell, pair.goal_cell) }).collect(),
             },
         };
         Ok(EnvDescription {
@@ -186,12 +183,7 @@ impl EnvDescription {
             TaskDescription::Cycle { pairs } => {
                 println!("  tasks           {} start/goal pairs, cycled in order:", pairs.len());
                 for (k, PairDescription { pair, path_cells }) in pairs.iter().enumerate() {
-                    println!(
-                        "    {k:>3}  {:?} -> {:?}  path {} cells",
-                        pair.start_cell,
-                        pair.goal_cell,
-                        cells(*path_cells)
-                    );
+                    println!("    {k:>3}  {:?} -> {:?}  path {} cells", pair.start_cell, pair.goal_cell, cells(*path_cells));
                 }
             }
         }

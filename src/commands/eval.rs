@@ -15,16 +15,16 @@ use clap::Args;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use waymark::record::{task_counts, EpisodeTrace, Recorder};
-use waymark_agents::agent::config_with_overrides;
+use waymark::record::{EpisodeTrace, Recorder, task_counts};
 use waymark_agents::Agent;
+use waymark_agents::agent::config_with_overrides;
 use waymark_datasets::fsutil::write_atomic;
+use waymark_envs::maze::{CELL_SIZE, MazeGrid};
 use waymark_envs::rng::{derive_seed, rng_from_seed};
-use waymark_envs::maze::{MazeGrid, CELL_SIZE};
 use waymark_envs::{Env, MazeEnv, ResetOptions};
 use waymark_registry::{EnvSpec, Registry};
 
-use super::train::{load_agent, maze_facts, RunFile};
+use super::train::{RunFile, load_agent, maze_facts};
 
 /// Envs stepped together; more only adds memory once both cores are busy.
 const MAX_PARALLEL_ENVS: usize = 64;

@@ -5,10 +5,10 @@ use std::path::{Path, PathBuf};
 use clap::Subcommand;
 use serde::Serialize;
 use serde_json::json;
-use waymark_envs::maze::CellIdx;
-use waymark_envs::tasks::{random_task_pairs, RANDOM_TASK_COUNT, RANDOM_TASK_SEED};
 use waymark_envs::MazeFile;
-use waymark_registry::{read_maze_file, EnvId, MazeSource, Registry};
+use waymark_envs::maze::CellIdx;
+use waymark_envs::tasks::{RANDOM_TASK_COUNT, RANDOM_TASK_SEED, random_task_pairs};
+use waymark_registry::{EnvId, MazeSource, Registry, read_maze_file};
 
 #[derive(Subcommand)]
 pub enum MazeCommand {
@@ -141,9 +141,7 @@ impl MazeView {
             start: grid.start(),
             goal: grid.goal(),
             play_goal_cells: maze.play_goal_cells(),
-            distances: (0..grid.rows())
-                .map(|i| (0..grid.cols()).map(|j| from_start.get((i, j))).collect())
-                .collect(),
+            distances: (0..grid.rows()).map(|i| (0..grid.cols()).map(|j| from_start.get((i, j))).collect()).collect(),
             diameter: grid.diameter(),
             start_goal_path: grid.path_length(grid.start(), grid.goal()),
         }

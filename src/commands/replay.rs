@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{ensure, Context, Result};
+use anyhow::{Context, Result, ensure};
 use clap::Args;
 
 use waymark_datasets::npy::{self, Array2};
@@ -44,13 +44,7 @@ pub fn run(args: ReplayArgs, registry: &Registry) -> Result<()> {
     let qvel = parse_numbers("--qvel0", &args.qvel0)?;
     let actions = npy::read_file(&args.actions).map_err(anyhow::Error::msg)?;
     let dim = env.action_space().dim();
-    ensure!(
-        actions.cols == dim,
-        "{}: actions have {} columns but {} takes {dim}-dimensional actions",
-        args.actions.display(),
-        actions.cols,
-        spec.id
-    );
+    ensure!(actions.cols == dim, "{}: actions have {} columns but {} takes {dim}-dimensional actions", args.actions.display(), actions.cols, spec.id);
     env.reset(Some(0), &ResetOptions::default())?;
     env.set_state(&qpos, &qvel)?;
     let mut out = Array2 { rows: 0, cols: env.observation_space().dim(), data: Vec::new() };

@@ -8,7 +8,7 @@ use clap::{Args, ValueEnum};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use waymark::record::{task_counts, EpisodeTrace, Recorder};
+use waymark::record::{EpisodeTrace, Recorder, task_counts};
 use waymark_envs::oracle::{GaitParams, OracleNavigator};
 use waymark_envs::rng::{derive_seed, rng_from_seed};
 use waymark_envs::{Env, MazeEnv, ResetOptions};
@@ -92,10 +92,7 @@ pub fn run(args: RolloutArgs, registry: &Registry) -> Result<()> {
     let num_tasks = probe.num_tasks();
     let traces: Vec<EpisodeTrace> = (0..args.episodes)
         .into_par_iter()
-        .map_init(
-            || spec.make().expect("the spec built once already"),
-            |env, k| run_episode(env, &args, k, num_tasks),
-        )
+        .map_init(|| spec.make().expect("the spec built once already"), |env, k| run_episode(env, &args, k, num_tasks))
         .collect::<Result<_>>()?;
     let report = summarise(&args, spec.clone(), &traces, probe.max_episode_steps(), num_tasks);
     if let Some(path) = &args.record {
@@ -183,10 +180,7 @@ fn print_report(r: &RolloutReport, record: Option<&std::path::Path>) {
     println!("{}: {policy}, {} episodes, seed {}", r.id, r.episodes, r.seed);
     println!("success {:.1}% ({}/{})", 100.0 * r.success_rate, r.successes, r.episodes);
     if let Some(s) = &r.steps_to_goal {
-        println!(
-            "steps to goal: mean {:.0}, p50 {}, p90 {}, max {} (limit {})",
-            s.mean, s.p50, s.p90, s.max, r.max_episode_steps
-        );
+        println!("steps to goal: mean {:.0}, p50 {}, p90 {}, max {} (limit {})", s.mean, s.p50, s.p90, s.max, r.max_episode_steps);
     }
     if r.per_task.len() > 1 {
         let rates: Vec<String> = r.per_task.iter().map(|t| format!("{}:{}/{}", t.task, t.successes, t.episodes)).collect();

@@ -13,22 +13,22 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use waymark::record::Recorder;
 use waymark_agents::agent::{config_from_json, config_with_overrides, default_config};
-use waymark_agents::preset::{apply_maze_settings, apply_preset_settings};
 use waymark_agents::nn::checkpoint;
+use waymark_agents::preset::{apply_maze_settings, apply_preset_settings};
 use waymark_agents::{Agent, AgentConfig, AgentContext, GoalBatch, GoalSampler, MazeFacts, Preset};
 use waymark_datasets::cache::{cached_path, data_dir};
-use waymark_datasets::collect::{CollectSettings, COLLECTOR_VERSION};
+use waymark_datasets::collect::{COLLECTOR_VERSION, CollectSettings};
 use waymark_datasets::fsutil::write_atomic;
 use waymark_datasets::npz::val_path;
-use waymark_datasets::{read_npz_with_val, Dataset};
-use waymark_envs::maze::{MazeGrid, CELL_SIZE};
+use waymark_datasets::{Dataset, read_npz_with_val};
+use waymark_envs::maze::{CELL_SIZE, MazeGrid};
 use waymark_envs::rng::{derive_seed, rng_from_seed};
 use waymark_registry::Registry;
 
@@ -173,9 +173,7 @@ fn prepare_run(args: &TrainArgs, registry: &Registry, quiet: bool) -> Result<Run
 /// first when the cache lacks it.
 pub fn preset_dataset(env: &str, registry: &Registry, preset: &Preset, quiet: bool) -> Result<PathBuf> {
     let spec = registry.spec(env)?;
-    let Some(kind) = spec.dataset else {
-        bail!("{env} names no dataset; pass --dataset FILE or use a -play/-diverse/-navigate id")
-    };
+    let Some(kind) = spec.dataset else { bail!("{env} names no dataset; pass --dataset FILE or use a -play/-diverse/-navigate id") };
     let settings = CollectSettings {
         kind,
         episodes: preset.dataset.episodes,
@@ -224,13 +222,17 @@ pub struct Restored {
 /// The agent of `run` with the state of its last checkpoint, and where that checkpoint stands.
 pub fn load_agent(run: &RunFile, dir: &Path, ctx: &AgentContext) -> Result<(Box<dyn Agent>, Restored)> {
     let mut agent = run.agent.build(ctx)?;
-    let Some(&step) = checkpoints(dir)?.last() else { return Ok((agent, Restored::default())) };
+    let Some(&step) = checkpoints(dir)?.last() else {
+        return Ok((agent, Restored::default()));
+    };
     let (tensors, meta) = checkpoint::load(&checkpoint_path(dir, step))?;
     agent.load_state(&tensors).with_context(|| format!("restoring checkpoint step {step} of {}", dir.display()))?;
     let stored: u64 = meta.get("step").and_then(|s| s.parse().ok()).context("checkpoint without a step")?;
     anyhow::ensure!(stored == step, "checkpoint file step-{step} says it is step {stored}");
     let seconds = match meta.get("seconds") {
-        Some(s) => s.parse().ok().filter(|s: &f64| s.is_finite() && *s >= 0.0).with_context(|| format!("checkpoint step-{step} has training time {s:?}"))?,
+        Some(s) => {
+            s.parse().ok().filter(|s: &f64| s.is_finite() && *s >= 0.0).with_context(|| format!("checkpoint step-{step} has training time {s:?}"))?
+        }
         None => 0.0,
     };
     Ok((agent, Restored { step, seconds }))
@@ -289,7 +291,13 @@ fn truncate_metrics(path: &Path, step: Option<u64>) -> Result<Vec<MetricsRow>> {
 
 /// What the agent is built for: the data's dimensions and the maze.
 pub fn agent_context(data: &Dataset, grid: &MazeGrid, seed: u64) -> AgentContext {
-    AgentContext { obs_dim: data.obs_dim(), goal_dim: data.obs_dim(), action_dim: data.action_dim(), seed: derive_seed(seed, 0), maze: Some(maze_facts(grid)) }
+    AgentContext {
+        obs_dim: data.obs_dim(),
+        goal_dim: data.obs_dim(),
+        action_dim: data.action_dim(),
+        seed: derive_seed(seed, 0),
+        maze: Some(maze_facts(grid)),
+    }
 }
 
 /// The maze facts agents may size themselves by.
@@ -323,7 +331,8 @@ pub fn train(args: &TrainArgs, registry: &Registry, show_progress: bool) -> Resu
             eprintln!("{line}");
         }
     };
-    let prepared = agent.prepare(&train_data, Some(&val_data), derive_seed(run.seed, 3), &progress).context("preparing the agent on the training data")?;
+    let prepared =
+        agent.prepare(&train_data, Some(&val_data), derive_seed(run.seed, 3), &progress).context("preparing the agent on the training data")?;
     if !prepared.is_empty() {
         let mut stage_steps: BTreeMap<String, u64> = BTreeMap::new();
         for (stage, metrics) in prepared {

@@ -5,8 +5,8 @@ use candle_core::backprop::GradStore;
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
 
-use super::kernels::{adam_update, AdamStep};
 use super::NnError;
+use super::kernels::{AdamStep, adam_update};
 
 /// Adam's hyper-parameters; defaults are the reference's (lr 3e-4) and optax/PyTorch's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -14,7 +14,7 @@ use waymark_envs::rng::WaymarkRng;
 
 use super::losses::expectile_loss;
 use super::mlp::{Mlp, MlpSpec};
-use super::value::{polyak, ValueEnsemble};
+use super::value::{ValueEnsemble, polyak};
 use super::{Activation, NnError};
 
 /// HIQL's goal representation: `phi(s, g) = normalise(MLP(concat[s, g]))`, a LayerNorm GELU MLP
@@ -130,7 +130,9 @@ impl GoalValue {
     }
 
     fn rep(&self, pass: Pass, obs: &Tensor, goals: &Tensor) -> Result<Tensor, NnError> {
-        let Some(rep) = &self.goal_rep else { return Ok(goals.clone()) };
+        let Some(rep) = &self.goal_rep else {
+            return Ok(goals.clone());
+        };
         let x = Tensor::cat(&[obs, goals], 1)?;
         let z = match pass {
             Pass::Online => rep.online.forward(&x)?,
@@ -205,7 +207,9 @@ impl GoalValue {
 
 /// The element-wise sum of same-shaped tensors (the members of an ensemble, their losses).
 pub fn sum_of(tensors: &[Tensor]) -> Result<Tensor, NnError> {
-    let Some((first, rest)) = tensors.split_first() else { return Err(NnError::Shape("sum of no tensors".into())) };
+    let Some((first, rest)) = tensors.split_first() else {
+        return Err(NnError::Shape("sum of no tensors".into()));
+    };
     let mut sum = first.clone();
     for t in rest {
         sum = (sum + t)?;
@@ -220,7 +224,9 @@ pub fn mean_of(tensors: &[Tensor]) -> Result<Tensor, NnError> {
 
 /// The element-wise minimum of same-shaped tensors.
 pub fn min_of(tensors: &[Tensor]) -> Result<Tensor, NnError> {
-    let Some((first, rest)) = tensors.split_first() else { return Err(NnError::Shape("minimum of no tensors".into())) };
+    let Some((first, rest)) = tensors.split_first() else {
+        return Err(NnError::Shape("minimum of no tensors".into()));
+    };
     let mut min = first.clone();
     for t in rest {
         min = min.minimum(t)?;
@@ -341,7 +347,8 @@ mod tests {
 
     #[test]
     fn every_trained_group_gets_a_gradient_through_the_representation() {
-        let config = GoalValueConfig { hidden: vec![8], members: 2, goal_rep: Some(GoalRepConfig { dim: 3, hidden: vec![8], ..GoalRepConfig::default() }) };
+        let config =
+            GoalValueConfig { hidden: vec![8], members: 2, goal_rep: Some(GoalRepConfig { dim: 3, hidden: vec![8], ..GoalRepConfig::default() }) };
         let value = GoalValue::new(&config, 2, 2, &mut rng_from_seed(1)).unwrap();
         let obs = tensor(vec![0.1, 0.2, -0.3, 0.4], (2, 2)).unwrap();
         let goals = tensor(vec![1.0, -1.0, 0.5, 0.0], (2, 2)).unwrap();

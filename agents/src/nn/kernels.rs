@@ -100,11 +100,7 @@ pub fn matmul(dst: &mut [f32], a: Operand<'_>, b: Operand<'_>, m: usize, k: usiz
     let (a_cs, a_rs) = if a.transposed { (m as isize, 1) } else { (1, k as isize) };
     let (b_cs, b_rs) = if b.transposed { (k as isize, 1) } else { (1, n as isize) };
     // Small products (acting on a handful of observations) are faster on one thread.
-    let parallelism = if m * n * k >= 1 << 18 {
-        gemm::Parallelism::Rayon(rayon::current_num_threads())
-    } else {
-        gemm::Parallelism::None
-    };
+    let parallelism = if m * n * k >= 1 << 18 { gemm::Parallelism::Rayon(rayon::current_num_threads()) } else { gemm::Parallelism::None };
     // SAFETY: the sizes were checked above, so every index gemm forms from (m, n, k) and the
     // strides stays inside the three slices; `dst` does not alias the inputs (it is `&mut`).
     unsafe {
@@ -197,9 +193,7 @@ pub fn hidden_forward(params: HiddenParams<'_>, width: usize, saved: HiddenSaved
         .zip(out.par_chunks_mut(chunk * width))
         .zip(tanh_chunks)
         .zip(xhat_chunks.into_par_iter().zip(rstd_chunks))
-        .for_each(|(((z, out), tanh), (xhat, rstd))| {
-            dispatch_simd!(hidden_forward_rows(params, width, z, tanh, xhat, rstd, out))
-        });
+        .for_each(|(((z, out), tanh), (xhat, rstd))| dispatch_simd!(hidden_forward_rows(params, width, z, tanh, xhat, rstd, out)));
 }
 
 /// `buffer` in chunks of `size`, or `count` empty slices for an unused (empty) buffer.
@@ -208,15 +202,7 @@ fn chunks_or_empty(buffer: &mut [f32], size: usize, count: usize) -> Vec<&mut [f
 }
 
 #[inline(always)]
-fn hidden_forward_rows(
-    params: HiddenParams<'_>,
-    width: usize,
-    z: &mut [f32],
-    tanh: &mut [f32],
-    xhat: &mut [f32],
-    rstd: &mut [f32],
-    out: &mut [f32],
-) {
+fn hidden_forward_rows(params: HiddenParams<'_>, width: usize, z: &mut [f32], tanh: &mut [f32], xhat: &mut [f32], rstd: &mut [f32], out: &mut [f32]) {
     let rows = z.len() / width;
     for r in 0..rows {
         let zr = &mut z[r * width..(r + 1) * width];

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use waymark_envs::rng::WaymarkRng;
 
 use super::kernels::{self, Activation, HiddenCache, HiddenGrads, HiddenParams, HiddenSaved, Operand};
-use super::{init, NnError};
+use super::{NnError, init};
 
 /// The shape of an MLP.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -128,7 +128,10 @@ impl BufferPool {
     fn take(&self, len: usize) -> Vec<f32> {
         let mut free = self.0.lock().expect("buffer pool lock");
         // The smallest buffer that is long enough, else the longest one (grown below).
-        let pick = (0..free.len()).filter(|&i| free[i].len() >= len).min_by_key(|&i| free[i].len()).or_else(|| (0..free.len()).max_by_key(|&i| free[i].len()));
+        let pick = (0..free.len())
+            .filter(|&i| free[i].len() >= len)
+            .min_by_key(|&i| free[i].len())
+            .or_else(|| (0..free.len()).max_by_key(|&i| free[i].len()));
         let mut buffer = pick.map(|i| free.swap_remove(i)).unwrap_or_default();
         drop(free);
         if buffer.len() >= len {
@@ -429,7 +432,10 @@ mod tests {
     fn reused_buffers_give_identical_results() {
         let mlp = Mlp::new(spec(Activation::Gelu, true), &mut rng_from_seed(4)).unwrap();
         let batch = |rows: usize, scale: f32| {
-            Var::from_tensor(&Tensor::from_vec((0..rows * 5).map(|i| scale * ((i % 11) as f32 - 5.0)).collect::<Vec<_>>(), (rows, 5), &Device::Cpu).unwrap()).unwrap()
+            Var::from_tensor(
+                &Tensor::from_vec((0..rows * 5).map(|i| scale * ((i % 11) as f32 - 5.0)).collect::<Vec<_>>(), (rows, 5), &Device::Cpu).unwrap(),
+            )
+            .unwrap()
         };
         let step = |x: &Var| {
             let y = mlp.forward(x.as_tensor()).unwrap();

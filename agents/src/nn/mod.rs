@@ -25,9 +25,9 @@ pub mod value;
 
 pub use adam::{Adam, AdamConfig};
 pub use gaussian::{GaussianPolicy, GaussianPolicyConfig};
+pub use goal_value::{GoalRepConfig, GoalValue, GoalValueConfig};
 pub use kernels::Activation;
 pub use mlp::{Mlp, MlpSpec};
-pub use goal_value::{GoalRepConfig, GoalValue, GoalValueConfig};
 pub use value::ValueEnsemble;
 
 /// Errors of the learning core.

@@ -13,12 +13,12 @@
 //! the branch outputs, the feed-forward hidden layer and the embeddings), and positions are
 //! encoded by the fixed sinusoids of the original paper.
 
-use candle_core::{DType, Device, Tensor, Var, D};
+use candle_core::{D, DType, Device, Tensor, Var};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 use waymark_envs::rng::WaymarkRng;
 
-use super::{init, NnError};
+use super::{NnError, init};
 
 /// The transformer's shape; defaults are QPHIL's planner (paper's "Transformer
 /// hyper-parameters" table).

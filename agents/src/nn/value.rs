@@ -3,8 +3,8 @@
 use candle_core::{Tensor, Var};
 use waymark_envs::rng::WaymarkRng;
 
-use super::mlp::{Mlp, MlpSpec};
 use super::NnError;
+use super::mlp::{Mlp, MlpSpec};
 
 /// `members` online networks and one target copy of each, updated by Polyak averaging.
 #[derive(Clone, Debug)]
@@ -17,10 +17,8 @@ impl ValueEnsemble {
     /// `members` networks of shape `spec`, each initialised from `rng`; targets start as copies.
     pub fn new(spec: MlpSpec, members: usize, rng: &mut WaymarkRng) -> Result<ValueEnsemble, NnError> {
         let online = (0..members).map(|_| Mlp::new(spec.clone(), rng)).collect::<Result<Vec<_>, _>>()?;
-        let target = online
-            .iter()
-            .map(|m| Mlp::from_params(m.spec().clone(), m.params().as_tensor().copy()?))
-            .collect::<Result<Vec<_>, NnError>>()?;
+        let target =
+            online.iter().map(|m| Mlp::from_params(m.spec().clone(), m.params().as_tensor().copy()?)).collect::<Result<Vec<_>, NnError>>()?;
         Ok(ValueEnsemble { online, target })
     }
 

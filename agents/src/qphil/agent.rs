@@ -25,17 +25,17 @@ use candle_core::{Tensor, Var};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 use waymark_datasets::Dataset;
-use waymark_envs::rng::{rng_from_seed, WaymarkRng};
+use waymark_envs::rng::{WaymarkRng, rng_from_seed};
 
-use super::inference::{best_plan, Control, InferenceConfig, PlanEvent, PlanFollower};
+use super::inference::{Control, InferenceConfig, PlanEvent, PlanFollower, best_plan};
 use super::planner::{Planner, PlannerConfig};
-use super::sequences::{clean, stitch, Token};
-use super::tokenizer::{token_consistency, Tokenizer, TokenizerConfig, TripletBatch, TripletSampler};
-use crate::agent::{gradient_step, group_tensors, load_groups, xy_of, AgentEvent, BatchTensors, LandmarkMap, NamedConfig};
+use super::sequences::{Token, clean, stitch};
+use super::tokenizer::{Tokenizer, TokenizerConfig, TripletBatch, TripletSampler, token_consistency};
+use crate::agent::{AgentEvent, BatchTensors, LandmarkMap, NamedConfig, gradient_step, group_tensors, load_groups, xy_of};
 use crate::ivl::{IvlInputs, IvlLearner, IvlSettings};
-use crate::nn::goal_value::IvlBatch;
 use crate::nn::checkpoint::{counter_from, counter_tensor};
-use crate::nn::{tensor, Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig};
+use crate::nn::goal_value::IvlBatch;
+use crate::nn::{Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig, tensor};
 use crate::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
 
 /// `pi_landmark` and its value (paper's "Low subgoal policy" table).
@@ -171,7 +171,10 @@ impl AgentConfig for QphilConfig {
     }
 
     fn apply_preset(&mut self, preset: &Preset) {
-        preset.set_sizes([&mut self.landmark.actor.hidden, &mut self.goal.actor.hidden], [&mut self.landmark.value.hidden, &mut self.goal.value.hidden]);
+        preset.set_sizes(
+            [&mut self.landmark.actor.hidden, &mut self.goal.actor.hidden],
+            [&mut self.landmark.value.hidden, &mut self.goal.value.hidden],
+        );
     }
 
     fn build(&self, ctx: &AgentContext) -> Result<Box<dyn Agent>, AgentError> {
@@ -300,7 +303,13 @@ impl Qphil {
     }
 
     /// Trains the tokenizer on `data`; returns metric rows every twentieth of the run.
-    fn fit_tokenizer(&mut self, data: &Dataset, xy: &[f32], rng: &mut WaymarkRng, progress: &dyn Fn(&str)) -> Result<Vec<(String, Metrics)>, AgentError> {
+    fn fit_tokenizer(
+        &mut self,
+        data: &Dataset,
+        xy: &[f32],
+        rng: &mut WaymarkRng,
+        progress: &dyn Fn(&str),
+    ) -> Result<Vec<(String, Metrics)>, AgentError> {
         let config = self.config.tokenizer.clone();
         self.tokenizer = Tokenizer::new(config.clone(), xy, rng)?;
         let sampler = TripletSampler::new(data, &config)?;
@@ -325,10 +334,13 @@ impl Qphil {
         let per_trajectory: Vec<&[Token]> = data.trajectories().map(|r| &self.train_rows.own[r]).collect();
         let (mut sequences, mut stats) = clean(per_trajectory);
         if sequences.is_empty() {
-            return Err(AgentError::Invalid("no trajectory visits two landmarks: the planner has nothing to learn (more data or more landmarks)".into()));
+            return Err(AgentError::Invalid(
+                "no trajectory visits two landmarks: the planner has nothing to learn (more data or more landmarks)".into(),
+            ));
         }
         sequences.shuffle(rng);
-        let held_out = if sequences.len() >= 2 { ((sequences.len() as f64 * self.config.planner.validation_fraction).round() as usize).max(1) } else { 0 };
+        let held_out =
+            if sequences.len() >= 2 { ((sequences.len() as f64 * self.config.planner.validation_fraction).round() as usize).max(1) } else { 0 };
         let validation: Vec<Vec<Token>> = sequences.drain(..held_out).collect();
         if self.config.stitching {
             let budget = (self.config.stitch_factor * sequences.len() as f64) as usize;
@@ -395,13 +407,22 @@ impl Qphil {
             return Err(AgentError::Invalid("QPHIL's tokenizer and planner are not prepared: call prepare on the data first".into()));
         }
         let t = BatchTensors::new(batch)?;
-        let goal_settings = IvlSettings { discount: self.config.sampler.discount, expectile: self.config.goal.expectile, temperature: self.config.goal.temperature };
-        let (goal_loss, mut metrics) = self.goal.loss(&IvlInputs { value: t.ivl(), actions: &t.actions, actor_goals: &t.actor_goals }, goal_settings)?;
+        let goal_settings =
+            IvlSettings { discount: self.config.sampler.discount, expectile: self.config.goal.expectile, temperature: self.config.goal.temperature };
+        let (goal_loss, mut metrics) =
+            self.goal.loss(&IvlInputs { value: t.ivl(), actions: &t.actions, actor_goals: &t.actor_goals }, goal_settings)?;
         let (landmark_goals, rewards, masks) = self.landmark_targets(batch, rows)?;
-        let value = IvlBatch { observations: &t.observations, next_observations: &t.next_observations, goals: &landmark_goals, rewards: &rewards, masks: &masks };
+        let value = IvlBatch {
+            observations: &t.observations,
+            next_observations: &t.next_observations,
+            goals: &landmark_goals,
+            rewards: &rewards,
+            masks: &masks,
+        };
         let c = &self.config.landmark;
         let landmark_settings = IvlSettings { discount: c.discount, expectile: c.expectile, temperature: c.temperature };
-        let (landmark_loss, landmark_metrics) = self.landmark.loss(&IvlInputs { value, actions: &t.actions, actor_goals: &landmark_goals }, landmark_settings)?;
+        let (landmark_loss, landmark_metrics) =
+            self.landmark.loss(&IvlInputs { value, actions: &t.actions, actor_goals: &landmark_goals }, landmark_settings)?;
         metrics.extend(landmark_metrics);
         Ok(((goal_loss + landmark_loss)?, metrics))
     }
@@ -429,7 +450,14 @@ impl Qphil {
 
     /// Actions for rows under the given controls: `pi_landmark` rows and `pi_goal` rows in one
     /// batch each.
-    fn act_under(&self, controls: &[Control], observations: &[f32], goals: &[f32], temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+    fn act_under(
+        &self,
+        controls: &[Control],
+        observations: &[f32],
+        goals: &[f32],
+        temperature: f64,
+        rng: &mut WaymarkRng,
+    ) -> Result<Vec<Vec<f32>>, AgentError> {
         let rows = controls.len();
         let (obs_dim, goal_dim) = (observations.len() / rows, goals.len() / rows);
         let mut out: Vec<Option<Vec<f32>>> = vec![None; rows];
@@ -480,23 +508,43 @@ fn recorded_events(plan_events: &[PlanEvent], goal: Token, landmark_xy: &[[f32; 
     for e in plan_events {
         match e {
             PlanEvent::Planned { step, plan, from } => {
-                events.push(AgentEvent { step: *step, kind: "plan", label: format!("plan {plan:?} to goal landmark {goal}"), points: plan.iter().map(at).collect() });
+                events.push(AgentEvent {
+                    step: *step,
+                    kind: "plan",
+                    label: format!("plan {plan:?} to goal landmark {goal}"),
+                    points: plan.iter().map(at).collect(),
+                });
                 let end = plan.last().unwrap_or(from);
                 if *end != goal {
                     let label = format!("plan ends in landmark {end}, the goal is in landmark {goal}");
                     events.push(AgentEvent { step: *step, kind: "plan_misses_goal", label, points: vec![at(end)] });
                 }
             }
-            PlanEvent::Reached { step, landmark } => events.push(AgentEvent { step: *step, kind: "reached", label: format!("reached landmark {landmark}"), points: vec![at(landmark)] }),
-            PlanEvent::LeftPlan { step, landmark } => events.push(AgentEvent { step: *step, kind: "left_plan", label: format!("entered unplanned landmark {landmark}"), points: vec![at(landmark)] }),
-            PlanEvent::SwitchedToGoal { step } => events.push(AgentEvent { step: *step, kind: "pi_goal", label: "plan consumed: pi_goal".into(), points: Vec::new() }),
+            PlanEvent::Reached { step, landmark } => {
+                events.push(AgentEvent { step: *step, kind: "reached", label: format!("reached landmark {landmark}"), points: vec![at(landmark)] })
+            }
+            PlanEvent::LeftPlan { step, landmark } => events.push(AgentEvent {
+                step: *step,
+                kind: "left_plan",
+                label: format!("entered unplanned landmark {landmark}"),
+                points: vec![at(landmark)],
+            }),
+            PlanEvent::SwitchedToGoal { step } => {
+                events.push(AgentEvent { step: *step, kind: "pi_goal", label: "plan consumed: pi_goal".into(), points: Vec::new() })
+            }
         }
     }
     events
 }
 
 impl Agent for Qphil {
-    fn prepare(&mut self, data: &Dataset, validation: Option<&Dataset>, seed: u64, progress: &dyn Fn(&str)) -> Result<Vec<(String, Metrics)>, AgentError> {
+    fn prepare(
+        &mut self,
+        data: &Dataset,
+        validation: Option<&Dataset>,
+        seed: u64,
+        progress: &dyn Fn(&str),
+    ) -> Result<Vec<(String, Metrics)>, AgentError> {
         let xy = xy_rows(data);
         let mut rng = rng_from_seed(seed);
         let mut rows = Vec::new();
@@ -524,7 +572,10 @@ impl Agent for Qphil {
 
     /// Validation batches come from the validation dataset given to `prepare`.
     fn validate(&self, batch: &GoalBatch) -> Result<Metrics, AgentError> {
-        let rows = self.validation_rows.as_ref().ok_or_else(|| AgentError::Invalid("QPHIL validates on the validation dataset given to prepare, and none was".into()))?;
+        let rows = self
+            .validation_rows
+            .as_ref()
+            .ok_or_else(|| AgentError::Invalid("QPHIL validates on the validation dataset given to prepare, and none was".into()))?;
         Ok(self.loss(batch, rows)?.1)
     }
 
@@ -533,7 +584,8 @@ impl Agent for Qphil {
     fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
         let starts = self.landmarks_of(observations, observations.len() / rows)?;
         let ends = self.landmarks_of(goals, goals.len() / rows)?;
-        let mut followers: Vec<PlanFollower> = starts.iter().zip(&ends).map(|(&s, &g)| PlanFollower::new(s, g, self.config.inference.replan)).collect();
+        let mut followers: Vec<PlanFollower> =
+            starts.iter().zip(&ends).map(|(&s, &g)| PlanFollower::new(s, g, self.config.inference.replan)).collect();
         self.plan_for(&mut followers.iter_mut().collect::<Vec<_>>(), rng)?;
         let controls: Vec<Control> = followers.iter().map(PlanFollower::control).collect();
         self.act_under(&controls, observations, goals, temperature, rng)
@@ -543,7 +595,14 @@ impl Agent for Qphil {
         self.episodes.lock().expect("episode lock").remove(&slot);
     }
 
-    fn act_episodes(&self, slots: &[usize], observations: &[f32], goals: &[f32], temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+    fn act_episodes(
+        &self,
+        slots: &[usize],
+        observations: &[f32],
+        goals: &[f32],
+        temperature: f64,
+        rng: &mut WaymarkRng,
+    ) -> Result<Vec<Vec<f32>>, AgentError> {
         let rows = slots.len();
         let current = self.landmarks_of(observations, observations.len() / rows)?;
         let mut episodes = self.episodes.lock().expect("episode lock");
@@ -557,7 +616,8 @@ impl Agent for Qphil {
                 }
             }
         }
-        let mut waiting: Vec<&mut PlanFollower> = episodes.iter_mut().filter(|(slot, f)| slots.contains(slot) && f.needs_plan()).map(|(_, f)| f).collect();
+        let mut waiting: Vec<&mut PlanFollower> =
+            episodes.iter_mut().filter(|(slot, f)| slots.contains(slot) && f.needs_plan()).map(|(_, f)| f).collect();
         self.plan_for(&mut waiting, rng)?;
         let controls: Vec<Control> = slots.iter().map(|s| episodes[s].control()).collect();
         drop(episodes);
@@ -581,7 +641,9 @@ impl Agent for Qphil {
 
     fn episode_events(&self, slot: usize) -> Vec<AgentEvent> {
         let episodes = self.episodes.lock().expect("episode lock");
-        let Some(follower) = episodes.get(&slot) else { return Vec::new() };
+        let Some(follower) = episodes.get(&slot) else {
+            return Vec::new();
+        };
         recorded_events(follower.events(), follower.goal(), &self.landmark_xy)
     }
 

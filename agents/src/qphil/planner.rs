@@ -9,14 +9,14 @@
 //! goal landmark is the last one visited. The Markov ablation (`markov = true`) sees only the
 //! current landmark: one input token `w_t`, target `w_{t+1}` or EOS when `t = j`.
 
-use rand::seq::SliceRandom;
 use rand::RngExt;
+use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 use waymark_envs::rng::WaymarkRng;
 
 use super::sequences::Token;
-use crate::agent::{gradient_step, AgentError, Metrics};
-use crate::nn::transformer::{cross_entropy, softmax_last, Mode, Transformer, TransformerConfig};
+use crate::agent::{AgentError, Metrics, gradient_step};
+use crate::nn::transformer::{Mode, Transformer, TransformerConfig, cross_entropy, softmax_last};
 use crate::nn::{Adam, AdamConfig};
 
 /// The planner's settings; defaults are the paper's ("Transformer hyper-parameters").
@@ -244,7 +244,17 @@ mod tests {
     fn tree_paths() -> Vec<Vec<Token>> {
         let edges = [(0, 1), (1, 2), (2, 3), (1, 4), (4, 5)];
         let n = 6;
-        let neighbours = |a: Token| edges.iter().filter_map(move |&(x, y)| if x == a { Some(y) } else if y == a { Some(x) } else { None });
+        let neighbours = |a: Token| {
+            edges.iter().filter_map(move |&(x, y)| {
+                if x == a {
+                    Some(y)
+                } else if y == a {
+                    Some(x)
+                } else {
+                    None
+                }
+            })
+        };
         let mut paths = Vec::new();
         for start in 0..n {
             // Depth-first from start; every reached node gives the path to it.
@@ -268,7 +278,15 @@ mod tests {
 
     fn small() -> PlannerConfig {
         PlannerConfig {
-            transformer: TransformerConfig { d_model: 32, heads: 2, feed_forward: 32, encoder_layers: 1, decoder_layers: 2, dropout: 0.0, max_len: 16 },
+            transformer: TransformerConfig {
+                d_model: 32,
+                heads: 2,
+                feed_forward: 32,
+                encoder_layers: 1,
+                decoder_layers: 2,
+                dropout: 0.0,
+                max_len: 16,
+            },
             optimizer: AdamConfig { lr: 3e-3, ..AdamConfig::default() },
             batch_size: 32,
             ..PlannerConfig::default()
@@ -285,7 +303,10 @@ mod tests {
             planner.train_epoch(&paths, &mut rng).unwrap();
         }
         // Every (goal, history) of every path: all next tokens right, EOS at the goal.
-        let examples: Vec<PlanExample> = paths.iter().map(|p| PlanExample { goal: *p.last().unwrap(), input: p.clone(), targets: p[1..].iter().copied().chain([6]).collect() }).collect();
+        let examples: Vec<PlanExample> = paths
+            .iter()
+            .map(|p| PlanExample { goal: *p.last().unwrap(), input: p.clone(), targets: p[1..].iter().copied().chain([6]).collect() })
+            .collect();
         let metrics = planner.validate(&examples).unwrap();
         assert_eq!(metrics[1], ("planner/accuracy".to_string(), 1.0), "{metrics:?}");
         // Greedy plans from the start of every path are the path.

@@ -169,7 +169,9 @@ pub fn stitch(sequences: &mut Vec<Vec<Token>>, max_new: usize, rng: &mut Waymark
         if b == a {
             continue;
         }
-        let Some(new) = crossing(&sequences[a], i, &sequences[b], j) else { continue };
+        let Some(new) = crossing(&sequences[a], i, &sequences[b], j) else {
+            continue;
+        };
         stats.stitch_crossings += 1;
         if new.len() >= 2 && seen.insert(new.clone()) {
             sequences.push(new);
@@ -208,8 +210,7 @@ mod tests {
 
     #[test]
     fn clean_keeps_distinct_plans_and_counts_the_rest() {
-        let trajectories: Vec<Vec<Token>> =
-            vec![vec![1, 1, 2, 2, 3], vec![1, 2, 2, 3, 3], vec![7, 7, 7], vec![4, 5, 4, 5, 6, 7, 8, 9, 4, 10]];
+        let trajectories: Vec<Vec<Token>> = vec![vec![1, 1, 2, 2, 3], vec![1, 2, 2, 3, 3], vec![7, 7, 7], vec![4, 5, 4, 5, 6, 7, 8, 9, 4, 10]];
         let (kept, stats) = clean(trajectories.iter().map(Vec::as_slice));
         assert_eq!(kept, vec![vec![1, 2, 3], vec![4, 10]]);
         assert_eq!((stats.trajectories, stats.unique, stats.duplicates, stats.too_short), (4, 2, 1, 1));

@@ -25,15 +25,15 @@
 //! - the triplet margin is the paper's equation's, 0 (PyTorch's `TripletMarginLoss` defaults
 //!   to 1; on the two-arm corridor of the tests both margins separate the arms).
 
-use serde::{Deserialize, Serialize};
-use candle_core::{Tensor, D};
+use candle_core::{D, Tensor};
 use rand::RngExt;
+use serde::{Deserialize, Serialize};
 use waymark_datasets::Dataset;
-use waymark_envs::rng::{standard_normal, WaymarkRng};
+use waymark_envs::rng::{WaymarkRng, standard_normal};
 
 use super::sequences::Token;
-use crate::agent::{gradient_step, AgentError, Metrics};
-use crate::nn::{tensor, Activation, Adam, AdamConfig, Mlp, MlpSpec};
+use crate::agent::{AgentError, Metrics, gradient_step};
+use crate::nn::{Activation, Adam, AdamConfig, Mlp, MlpSpec, tensor};
 
 /// The tokenizer's settings; defaults are the paper's medium-maze values.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -273,11 +273,31 @@ impl Tokenizer {
         config.validate().map_err(AgentError::Invalid)?;
         let (k, norm) = config.resolved().map_err(AgentError::Invalid)?;
         let dim = config.latent_dim;
-        let mlp = |input, output| MlpSpec { input, hidden: config.hidden.clone(), output, activation: Activation::Relu, layer_norm: false, output_init_scale: 1.0 };
+        let mlp = |input, output| MlpSpec {
+            input,
+            hidden: config.hidden.clone(),
+            output,
+            activation: Activation::Relu,
+            layer_norm: false,
+            output_init_scale: 1.0,
+        };
         let encoder = Mlp::new(mlp(2, dim), rng)?;
         let decoder = Mlp::new(mlp(dim, 2), rng)?;
-        let optimizer = Adam::new(config.optimizer.clone(), vec![("tokenizer.encoder".into(), encoder.params().clone()), ("tokenizer.decoder".into(), decoder.params().clone())]);
-        let mut tokenizer = Tokenizer { config, k, norm, encoder, decoder, codebook: vec![0.0; k * dim], cluster_size: vec![1.0; k], embed_sum: vec![0.0; k * dim], optimizer };
+        let optimizer = Adam::new(
+            config.optimizer.clone(),
+            vec![("tokenizer.encoder".into(), encoder.params().clone()), ("tokenizer.decoder".into(), decoder.params().clone())],
+        );
+        let mut tokenizer = Tokenizer {
+            config,
+            k,
+            norm,
+            encoder,
+            decoder,
+            codebook: vec![0.0; k * dim],
+            cluster_size: vec![1.0; k],
+            embed_sum: vec![0.0; k * dim],
+            optimizer,
+        };
         let rows = init_positions.len() / 2;
         if rows < k {
             return Err(AgentError::Invalid(format!("the tokenizer needs at least {k} states to start its codebook, got {rows}")));
@@ -426,10 +446,15 @@ impl Tokenizer {
 
     /// Restores [`Tokenizer::state`] output.
     pub fn load_state(&mut self, tensors: &std::collections::HashMap<String, Tensor>) -> Result<(), AgentError> {
-        let groups = [("tokenizer.encoder".to_string(), self.encoder.params().clone()), ("tokenizer.decoder".to_string(), self.decoder.params().clone())];
+        let groups =
+            [("tokenizer.encoder".to_string(), self.encoder.params().clone()), ("tokenizer.decoder".to_string(), self.decoder.params().clone())];
         crate::agent::load_groups(&groups, tensors)?;
         let (k, dim) = (self.k, self.config.latent_dim);
-        for (name, target, len) in [("tokenizer.codebook", &mut self.codebook, k * dim), ("tokenizer.cluster_size", &mut self.cluster_size, k), ("tokenizer.embed_sum", &mut self.embed_sum, k * dim)] {
+        for (name, target, len) in [
+            ("tokenizer.codebook", &mut self.codebook, k * dim),
+            ("tokenizer.cluster_size", &mut self.cluster_size, k),
+            ("tokenizer.embed_sum", &mut self.embed_sum, k * dim),
+        ] {
             let t = tensors.get(name).ok_or_else(|| AgentError::Invalid(format!("checkpoint has no tensor {name}")))?;
             let values: Vec<f32> = t.flatten_all()?.to_vec1()?;
             if values.len() != len {
@@ -544,7 +569,9 @@ mod tests {
     fn the_contrastive_loss_separates_temporally_distant_states() {
         let (keep_plain, far_plain, spread_plain) = corridor_tokens(0.0);
         let (keep_contrastive, far_contrastive, spread_contrastive) = corridor_tokens(2e1);
-        eprintln!("plain: keep {keep_plain:.3} far-shared {far_plain:.3} spread {spread_plain:.2}; contrastive: keep {keep_contrastive:.3} far-shared {far_contrastive:.3} spread {spread_contrastive:.2}");
+        eprintln!(
+            "plain: keep {keep_plain:.3} far-shared {far_plain:.3} spread {spread_plain:.2}; contrastive: keep {keep_contrastive:.3} far-shared {far_contrastive:.3} spread {spread_contrastive:.2}"
+        );
         // Measured: plain keep 0.980, far-shared 0.042, spread 0.31; contrastive 0.982, 0.000,
         // 0.20. Without the loss some codes tile across the wall, covering both arms.
         assert!(far_plain > 0.02, "{far_plain}");
@@ -555,7 +582,8 @@ mod tests {
     #[test]
     fn dead_codes_move_onto_batch_encodings() {
         let data = two_arm_corridor(2);
-        let config = TokenizerConfig { codebook_size: Some(4), norm_coef: Some([45.0, 45.0]), window: 20, batch_size: 256, ..TokenizerConfig::default() };
+        let config =
+            TokenizerConfig { codebook_size: Some(4), norm_coef: Some([45.0, 45.0]), window: 20, batch_size: 256, ..TokenizerConfig::default() };
         let mut rng = rng_from_seed(1);
         let xy = data.observations().data().to_vec();
         let mut tokenizer = Tokenizer::new(config.clone(), &xy, &mut rng).unwrap();
