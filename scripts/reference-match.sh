@@ -14,7 +14,9 @@
 #          waymark: any `waymark agents` name
 #   LABEL: the row's name (default AGENT); extra args go to the trainer, e.g. for waymark
 #          `-- --set low_temperature=1`, for OGBench `-- --set low_alpha=1.0`.
-# env: OUT (default docs/results/reference), RUNS (default runs/reference), WAYMARK_BIN and, for a
+# env: DATA (default antmaze-medium-navigate-v0: the dataset's id; antmaze-medium-diverse-v0 for
+#      D4RL-style data), OUT (default docs/results/reference), RUNS (default runs/reference),
+#      WAYMARK_BIN and, for a
 #      binary copied away from its checkout, WAYMARK_COMMIT (the commit it was built from).
 # Threads: run it under `taskset -c N` to pin both trainers to one core.
 set -euo pipefail
@@ -27,7 +29,8 @@ waymark=${WAYMARK_BIN:-target/release/waymark}
 preset=docs/results/presets/cpu-20k-300ep.toml
 tools=../shared/tools/ogbench-reference
 python=$("$tools/setup.sh")
-dataset=$("$waymark" collect antmaze-medium-navigate-v0 --episodes 300 --steps 1000 --json \
+data=${DATA:-antmaze-medium-navigate-v0}
+dataset=$("$waymark" collect "$data" --episodes 300 --steps 1000 --json \
   | "$python" -c 'import json, sys; print(json.load(sys.stdin)["path"])')
 commit=${WAYMARK_COMMIT:-$(git rev-parse --short HEAD)$(git diff --quiet HEAD -- agents baselines src datasets envs || echo -dirty)}
 mkdir -p "$run" "$out"
@@ -40,7 +43,7 @@ case $impl in
     "${eval[@]}" > "$run/eval.log" 2>&1
     ;;
   waymark)
-    train=("$waymark" train "$agent" --env antmaze-medium-navigate-v0 --dataset "$dataset" --preset "$preset" \
+    train=("$waymark" train "$agent" --env "$data" --dataset "$dataset" --preset "$preset" \
       --seed "$seed" --out "$run" --json "$@")
     eval=("$waymark" eval "$run" --json)
     "${train[@]}" > "$run/train.json" 2> "$run/train.log"
