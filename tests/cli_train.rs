@@ -349,24 +349,9 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     );
     let run = tmp.0.join("run");
     let run_s = run.to_str().unwrap();
-    json(&waymark(
-        &tmp.0,
-        &[
-            "--maze-file",
-            maze,
-            "train",
-            "qphil",
-            "--env",
-            "pointmaze-u-v0",
-            "--dataset",
-            data,
-            "--preset",
-            preset.to_str().unwrap(),
-            "--out",
-            run_s,
-            "--json",
-        ],
-    ));
+    let train = ["--maze-file", maze, "train", "qphil", "--env", "pointmaze-u-v0", "--dataset", data];
+    let train = [&train[..], &["--preset", preset.to_str().unwrap(), "--out", run_s, "--json"]].concat();
+    json(&waymark(&tmp.0, &train));
     let rows: Vec<serde_json::Value> =
         std::fs::read_to_string(run.join("metrics.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     let stage =
@@ -384,24 +369,7 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     assert!(*val_value.last().unwrap() < 5.0 * train_value.last().unwrap() + 1.0, "{train_value:?} vs {val_value:?}");
     // Training again resumes from the last checkpoint: the fitted tokenizer and planner are
     // restored, not fitted again.
-    let again = json(&waymark(
-        &tmp.0,
-        &[
-            "--maze-file",
-            maze,
-            "train",
-            "qphil",
-            "--env",
-            "pointmaze-u-v0",
-            "--dataset",
-            data,
-            "--preset",
-            preset.to_str().unwrap(),
-            "--out",
-            run_s,
-            "--json",
-        ],
-    ));
+    let again = json(&waymark(&tmp.0, &train));
     assert_eq!(again["resumed_from"], 3000);
     let rows_after = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap().lines().filter(|l| l.contains("prepare/")).count();
     assert_eq!(rows_after, rows.iter().filter(|r| r["split"].as_str().unwrap().starts_with("prepare/")).count());
