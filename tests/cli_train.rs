@@ -4,7 +4,7 @@
 mod common;
 use common::{TempDir, json, stderr, waymark};
 
-use std::process::{Command, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use waymark::record::read_recording;
@@ -154,25 +154,13 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     let preset = tiny_preset(&tmp, 200);
     let out = tmp.0.join("bench");
     let out_s = out.to_str().unwrap();
+    // GCBC on three seeds of one env, into `out`, with the extra arguments.
+    let matrix = |out: &str, extra: &[&str]| -> Output {
+        let base = ["bench", "--agents", "gcbc", "--envs", "antmaze-medium-diverse-v0", "--seeds", "0..3", "--preset", &preset, "--out", out];
+        waymark(&tmp.0, &[&base[..], extra].concat())
+    };
     let bench = |shard: &str| {
-        let o = waymark(
-            &tmp.0,
-            &[
-                "bench",
-                "--agents",
-                "gcbc",
-                "--envs",
-                "antmaze-medium-diverse-v0",
-                "--seeds",
-                "0..3",
-                "--preset",
-                &preset,
-                "--out",
-                out_s,
-                "--shard",
-                shard,
-            ],
-        );
+        let o = matrix(out_s, &["--shard", shard]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         String::from_utf8_lossy(&o.stdout).into_owned()
     };
@@ -191,24 +179,7 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     // `--jobs 2`: the same matrix as two child processes of one thread each, into one dir,
     // with the table written at the end; every run ends bit-identical to the sharded one.
     let jobs = tmp.0.join("bench-jobs");
-    let o = waymark(
-        &tmp.0,
-        &[
-            "bench",
-            "--agents",
-            "gcbc",
-            "--envs",
-            "antmaze-medium-diverse-v0",
-            "--seeds",
-            "0..3",
-            "--preset",
-            &preset,
-            "--out",
-            jobs.to_str().unwrap(),
-            "--jobs",
-            "2",
-        ],
-    );
+    let o = matrix(jobs.to_str().unwrap(), &["--jobs", "2"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("[job 0] bench: 2 of 3 cells in shard 0/2") && stdout.contains("[job 1] bench: 1 of 3 cells in shard 1/2"), "{stdout}");
