@@ -25,8 +25,8 @@ test: setup
 bench: setup
 	cargo bench -p waymark-envs --bench env_speed
 	cargo bench -p waymark-datasets --bench dataset_speed
-	cargo bench -p waymark-agents --bench learning_speed
-	cargo bench -p waymark-baselines --bench agent_speed
+	cargo bench -p waymark-learn --bench learning_speed
+	cargo bench -p waymark-learn --bench agent_speed
 
 # The training step against PyTorch on CPU, side by side (installs torch into a venv once).
 bench-torch: setup

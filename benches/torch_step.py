@@ -10,7 +10,7 @@ One step, on CPU in f32, batch 1024, input dim 58:
 
 timed with time.perf_counter around each step; the median over --steps steps (after --warmup
 untimed ones) is reported. The two models and the step must match
-agents/benches/learning_speed.rs, which measures the same thing for waymark:
+learn/benches/learning_speed.rs, which measures the same thing for waymark:
 
     value:  Linear(58,512) GELU(tanh) LayerNorm(eps 1e-6), twice more Linear(512,512) GELU(tanh)
             LayerNorm, then Linear(512,1)

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Does `waymark bench --jobs N` pay? Update steps/s of each agent at a preset's network and batch
-# sizes (baselines/benches/agent_speed.rs, synthetic AntMaze batches): on 2 threads alone, on
+# sizes (agents/benches/agent_speed.rs, synthetic AntMaze batches): on 2 threads alone, on
 # 1 thread alone, and on 1 thread while a second copy runs on the other core. Run it on an idle
 # 2-core machine; writes target/bench-jobs/*.txt and prints the throughput ratio
 # (2 x one-beside-another) / (2 threads).
@@ -10,7 +10,7 @@ cd "$(dirname "$0")/.."
 preset=${1:-docs/results/presets/cpu-50k.toml}
 agents=${2:-gcbc,hgcbc,gcivl,hiql-norep,hiql}
 steps=${STEPS:-50}
-bin=$(cargo bench -q -p waymark-baselines --bench agent_speed --no-run --message-format=json \
+bin=$(cargo bench -q -p waymark-agents --bench agent_speed --no-run --message-format=json \
     | python3 -c 'import json,sys; print([m["executable"] for m in map(json.loads, sys.stdin) if m.get("executable")][-1])')
 out=target/bench-jobs
 mkdir -p "$out"

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Side-by-side training-step speed: waymark (agents/benches/learning_speed.rs) against PyTorch
+# Side-by-side training-step speed: waymark (learn/benches/learning_speed.rs) against PyTorch
 # (benches/torch_step.py), on CPU in f32, the same value and policy MLPs and the same step
 # (forward, MSE, backward, Adam, loss read back). Runs ROUNDS interleaved rounds (waymark, then
 # torch), prints each round, the median over rounds and the ratio waymark/torch per model, and
@@ -40,9 +40,9 @@ fi
 if [ -n "${WAYMARK_BENCH_CMD:-}" ]; then
   read -r -a rust_cmd <<<"$WAYMARK_BENCH_CMD"
 else
-  rust_cmd=(cargo bench -p waymark-agents --bench learning_speed --)
+  rust_cmd=(cargo bench -p waymark-learn --bench learning_speed --)
   echo "bench-vs-torch: building the waymark bench" >&2
-  cargo bench -p waymark-agents --bench learning_speed --no-run
+  cargo bench -p waymark-learn --bench learning_speed --no-run
 fi
 
 tmp=$(mktemp -d)

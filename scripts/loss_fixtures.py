@@ -1,8 +1,8 @@
 """Reference values of the shared losses, computed with numpy from the formulas in
 shared/notes/antmaze-and-agents-reference.md (sections 2.3 and 2.6), for
-agents/tests/loss_fixtures.rs.
+learn/tests/loss_fixtures.rs.
 
-    python3 scripts/loss_fixtures.py > agents/tests/fixtures/losses.json
+    python3 scripts/loss_fixtures.py > learn/tests/fixtures/losses.json
 
 Only numpy is needed. The inputs are drawn from a fixed seed and stored with the outputs, so
 the Rust test needs no random generator of its own.

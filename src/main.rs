@@ -8,7 +8,7 @@ use clap::{Parser, Subcommand};
 mod commands;
 
 // Linked so its agents register themselves with the plugin interface.
-use waymark_baselines as _;
+use waymark_agents as _;
 
 #[derive(Parser)]
 #[command(name = "waymark", version, about = "Offline goal-conditioned navigation benchmark")]

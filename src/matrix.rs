@@ -12,7 +12,7 @@
 //! | `DIR/cells/<agent>__<env>__seed<S>.json` | the shard that owns the cell ([`write_cell`]) | one [`CellResult`] |
 //! | `DIR/table.md`, `table.csv`, `table.json` | [`write_table`] | the [`Table`] of the cells present |
 //!
-//! Every file is written atomically (`waymark_datasets::fsutil::write_atomic`), so a killed job
+//! Every file is written atomically (`waymark_base::atomic::write_atomic`), so a killed job
 //! never leaves a half-written cell: a rerun of the same command skips the finished cells
 //! ([`is_finished`]) and runs the rest. In file names, `/` and `:` (env namespaces) are written
 //! as `%2F` and `%3A`, and an underscore that would touch the `__` separator as `%5F`, so two
@@ -75,7 +75,7 @@ use std::str::FromStr;
 
 use anyhow::{Context, Result, bail, ensure};
 use serde::{Deserialize, Serialize};
-use waymark_datasets::fsutil::write_atomic;
+use waymark_base::atomic::write_atomic;
 
 /// File name of the plan inside an out dir.
 pub const PLAN_FILE: &str = "plan.json";

@@ -26,7 +26,7 @@
 //! Everything about an episode is sent in a handful of `send_columns`/`log_static` calls, never
 //! one call per step, so recording costs little next to the physics (rerun-io/rerun#6031: per-row
 //! scalar logging is slow). The file is written to `<name>.tmp-<pid>` next to the target (the
-//! temporary name of every waymark writer, `fsutil::temp_path`) and renamed on
+//! temporary name of every waymark writer, `waymark_base::atomic::temp_path`) and renamed on
 //! [`Recorder::finish`], so a killed run never leaves a half-written file under the final name; a recorder dropped without `finish` removes its temporary file. Logging uses no
 //! per-thread time state, so episodes may be logged from several threads at once.
 
@@ -42,10 +42,10 @@ use rerun::{
     ApplicationId, Boxes3D, LineStrips3D, Points3D, RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, TextDocument, TextLog, TimeColumn,
     ViewCoordinates, components::FillMode, datatypes::Rgba32,
 };
-use waymark_agents::AgentEvent;
-use waymark_datasets::fsutil::temp_path;
+use waymark_base::atomic::temp_path;
 use waymark_envs::maze::{CELL_SIZE, CellIdx, MazeGrid};
 use waymark_envs::{Info, MazeEnv, Robot, Step};
+use waymark_learn::AgentEvent;
 
 /// The timeline of per-step data; step `k` is the state after `k` env steps (0 = after reset).
 pub const STEP_TIMELINE: &str = "step";

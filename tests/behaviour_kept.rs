@@ -58,8 +58,8 @@ fn training_from_the_same_seed_gives_the_earlier_builds_tensors() {
             &tmp.0,
             &["train", agent, "--env", "pointmaze-medium-navigate-v0", "--preset", "smoke", "--seed", "0", "--out", run.to_str().unwrap(), "--json"],
         ));
-        let (before, _) = waymark_agents::nn::checkpoint::load(&fixture(agent).join("checkpoints").join(FIXTURE_STEP)).unwrap();
-        let (now, _) = waymark_agents::nn::checkpoint::load(&run.join("checkpoints").join(FIXTURE_STEP)).unwrap();
+        let (before, _) = waymark_learn::nn::checkpoint::load(&fixture(agent).join("checkpoints").join(FIXTURE_STEP)).unwrap();
+        let (now, _) = waymark_learn::nn::checkpoint::load(&run.join("checkpoints").join(FIXTURE_STEP)).unwrap();
         let mut names: Vec<&String> = before.keys().collect();
         names.sort();
         assert_eq!(

@@ -8,7 +8,7 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use waymark::record::read_recording;
-use waymark_agents::nn::checkpoint;
+use waymark_learn::nn::checkpoint;
 
 /// A preset small enough for tests: tiny nets and data, checkpoints every 100 steps.
 fn tiny_preset(tmp: &TempDir, steps: u64) -> String {

@@ -7,8 +7,8 @@ use common::TempDir;
 use std::path::Path;
 
 use waymark::record::{EpisodeTrace, Recorder, read_recording};
-use waymark_agents::AgentEvent;
 use waymark_envs::maze::builtin_maze;
+use waymark_learn::AgentEvent;
 
 const SPEC_JSON: &str = r#"{"id": "antmaze-medium-v0", "episode_steps": 1000}"#;
 

@@ -1,20 +1,26 @@
-//! waymark agents: offline goal-conditioned learners and the pieces they share.
+//! waymark agents: every learner, one file (or, for QPHIL, one folder) each with its typed
+//! config. Each registers itself with the plugin interface (`waymark_learn::AgentConfig`) under
+//! its name, and its named configurations with `waymark_learn::agent::NamedConfig`, so linking
+//! this crate is all a binary does to know them.
 //!
-//! - [`agent`]: the plugin interface ([`Agent`], [`AgentConfig`]) every learner implements,
-//! - [`preset`]: training budgets as data (smoke, quick, paper),
-//! - [`ivl`]: the action-free IQL learner (value + AWR actor) of GCIVL and QPHIL's policies,
-//! - [`sampler`]: the OGBench/HIQL goal-conditioned batch sampler every agent trains from,
-//! - [`nn`]: the learning core on candle (fused MLPs, Gaussian policies, value ensembles,
-//!   Adam, losses, checkpoints),
+//! - [`gcbc`]: goal-conditioned behaviour cloning,
+//! - [`gcivl`]: action-free GC-IQL (the HIQL paper's and QPHIL's "GC-IQL"; OGBench's GCIVL),
+//! - [`gciql`]: OGBench's Q-based GCIQL,
+//! - [`hiql`]: HIQL with and without its goal representation, and HGCBC,
 //! - [`qphil`]: QPHIL's tokenizer, token sequences, planner and policies.
+//!
+//! Adding an agent: copy `gcbc.rs` (the smallest), rename its config and agent types, register
+//! its name with `typetag` and `inventory::submit!`, and add the module here; the tests in
+//! `tests/agents.rs` iterate the registered configs, so they cover it without an edit.
 
-pub mod agent;
-pub mod ivl;
-pub mod nn;
-pub mod preset;
+pub mod gcbc;
+pub mod gciql;
+pub mod gcivl;
+pub mod hiql;
 pub mod qphil;
-pub mod sampler;
 
-pub use agent::{Agent, AgentConfig, AgentContext, AgentError, AgentEvent, GoalInput, MazeFacts, Metrics};
-pub use preset::Preset;
-pub use sampler::{GoalBatch, GoalSampler, GoalSamplerConfig};
+pub use gcbc::GcbcConfig;
+pub use gciql::GciqlConfig;
+pub use gcivl::GcivlConfig;
+pub use hiql::HiqlConfig;
+pub use qphil::QphilConfig;

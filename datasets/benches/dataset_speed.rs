@@ -8,10 +8,10 @@
 use std::time::Instant;
 
 use rand::RngExt;
+use waymark_base::rng::{rng_from_seed, standard_normal};
 use waymark_datasets::collect::{CollectSettings, DatasetKind, collect};
 use waymark_datasets::{Dataset, DatasetParts, Matrix, read_npz, write_npz};
 use waymark_envs::maze::builtin_maze;
-use waymark_envs::rng::{rng_from_seed, standard_normal};
 use waymark_envs::{MazeEnvConfig, Robot, TaskSet};
 
 fn collection() {

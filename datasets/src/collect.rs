@@ -18,8 +18,8 @@
 use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use waymark_base::rng::{WaymarkRng, derive_seed, rng_from_seed, uniform};
 use waymark_envs::maze::CellIdx;
-use waymark_envs::rng::{WaymarkRng, derive_seed, rng_from_seed, uniform};
 use waymark_envs::{EnvError, GaitParams, MazeEnv, MazeEnvConfig, MazeGrid, OracleNavigator};
 
 use crate::dataset::{Dataset, DatasetParts, FORMAT_VERSION, Matrix, Metadata, Split, ends_from_lengths};

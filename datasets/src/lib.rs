@@ -8,7 +8,7 @@
 //! - [`d4rl`]: D4RL's HDF5 files (feature `hdf5`),
 //! - [`check`]: `dataset validate`, [`summary`]: `dataset inspect`, with [`relabel`]'s figure
 //!   of how well hindsight goals fit the expert's heading,
-//! - [`npy`], [`fsutil`]: `.npy` arrays and atomic writes.
+//! - [`npy`]: `.npy` arrays.
 
 pub mod cache;
 pub mod check;
@@ -17,7 +17,6 @@ pub mod collect;
 pub mod d4rl;
 pub mod dataset;
 pub mod error;
-pub mod fsutil;
 pub mod npy;
 pub mod npz;
 pub mod relabel;

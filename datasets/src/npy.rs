@@ -311,7 +311,7 @@ pub fn read_file(path: &Path) -> Result<Array2, String> {
 pub fn write_file(path: &Path, array: &Array2) -> std::io::Result<()> {
     let mut bytes = Vec::new();
     write_f64(&mut bytes, &[array.rows, array.cols], &array.data)?;
-    crate::fsutil::write_atomic(path, &bytes)
+    waymark_base::atomic::write_atomic(path, &bytes)
 }
 
 #[cfg(test)]

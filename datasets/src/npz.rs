@@ -24,8 +24,8 @@ use zip::{CompressionMethod, ZipArchive, ZipWriter};
 
 use crate::dataset::{Dataset, DatasetParts, Matrix, Metadata};
 use crate::error::DatasetError;
-use crate::fsutil::write_atomic_with;
 use crate::npy;
+use waymark_base::atomic::write_atomic_with;
 
 const METADATA_KEY: &str = "waymark_metadata";
 
@@ -180,7 +180,7 @@ mod tests {
         let d = synthetic(&[3, 5]);
         write_npz(&path, &d).unwrap();
         assert_eq!(read_npz(&path).unwrap(), d);
-        assert!(!crate::fsutil::temp_path(&path).exists());
+        assert!(!waymark_base::atomic::temp_path(&path).exists());
         assert!(read_npz_with_val(&path).unwrap().1.is_none());
 
         let bytes = std::fs::read(&path).unwrap();

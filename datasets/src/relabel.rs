@@ -11,9 +11,9 @@
 use rand::RngExt;
 use serde::Serialize;
 use std::collections::HashMap;
+use waymark_base::rng::rng_from_seed;
 use waymark_envs::MazeGrid;
 use waymark_envs::maze::{CellIdx, DistanceMap};
-use waymark_envs::rng::rng_from_seed;
 
 use crate::dataset::Dataset;
 

@@ -17,10 +17,10 @@ use std::time::Instant;
 
 use mujoco_rs::prelude::*;
 use rand::SeedableRng;
+use waymark_base::rng::{derive_seed, rng_from_seed};
 use waymark_envs::maze::{BUILTIN_MAZES, builtin_maze};
 use waymark_envs::mjcf::{WallLayout, maze_mjcf};
 use waymark_envs::oracle::{GaitParams, OracleNavigator};
-use waymark_envs::rng::{derive_seed, rng_from_seed};
 use waymark_envs::{AutoresetMode, Env, MazeEnv, MazeEnvConfig, ResetOptions, Robot, TaskSet, VectorEnv};
 
 fn ant_env(maze: &str, walls: WallLayout, steps: usize) -> MazeEnv {
@@ -132,7 +132,7 @@ fn oracle_path(maze: &str, walls: WallLayout, seed: u64) -> (Vec<[f64; 2]>, bool
     let mut config = MazeEnvConfig::new(builtin_maze(maze).unwrap(), Robot::Ant, TaskSet::D4rl);
     config.walls = walls;
     let mut env = MazeEnv::new(config).unwrap();
-    let mut rng = waymark_envs::rng::WaymarkRng::seed_from_u64(derive_seed(seed, 1));
+    let mut rng = waymark_base::rng::WaymarkRng::seed_from_u64(derive_seed(seed, 1));
     let (mut obs, info) = env.reset(Some(seed), &ResetOptions::default()).unwrap();
     let mut oracle = OracleNavigator::new(env.grid(), Robot::Ant, GaitParams::default(), 0.2);
     oracle.set_goal(info.goal_xy);

@@ -3,8 +3,8 @@
 
 use crate::env::{Env, ResetOptions};
 use crate::error::EnvError;
-use crate::rng::rng_from_seed;
 use crate::space::BoxSpace;
+use waymark_base::rng::rng_from_seed;
 
 /// A failed check: which one and why.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -15,7 +15,6 @@ pub mod maze;
 pub mod maze_env;
 pub mod mjcf;
 pub mod oracle;
-pub mod rng;
 pub mod robot;
 pub mod space;
 pub mod tasks;

@@ -10,10 +10,10 @@ use crate::env::{Env, Info, ResetOptions, Step, clip_action};
 use crate::error::EnvError;
 use crate::maze::{CELL_SIZE, MazeFile, MazeGrid};
 use crate::mjcf::{WallLayout, maze_mjcf};
-use crate::rng::{WaymarkRng, rng_from_seed, standard_normal, uniform};
 use crate::robot::Robot;
 use crate::space::BoxSpace;
 use crate::tasks::{D4RL_GOAL_NOISE, TaskSet};
+use waymark_base::rng::{WaymarkRng, rng_from_seed, standard_normal, uniform};
 
 /// Everything that defines a maze env; serialisable, so a run can rebuild its env.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -28,8 +28,8 @@ use std::f64::consts::{FRAC_PI_4, PI, TAU};
 use serde::{Deserialize, Serialize};
 
 use crate::maze::{CellIdx, MazeGrid};
-use crate::rng::{WaymarkRng, standard_normal, uniform};
 use crate::robot::Robot;
+use waymark_base::rng::{WaymarkRng, standard_normal, uniform};
 
 /// Distance (m) to a path cell's centre at which the navigator moves on to the next cell.
 const WAYPOINT_RADIUS: f64 = 1.5;
@@ -362,8 +362,8 @@ mod tests {
     use crate::env::{Env, ResetOptions};
     use crate::maze::{MazeFile, builtin_maze};
     use crate::maze_env::{MazeEnv, MazeEnvConfig};
-    use crate::rng::rng_from_seed;
     use crate::tasks::TaskSet;
+    use waymark_base::rng::rng_from_seed;
 
     /// A loop: the top corridor is the short way from S to G, the bottom one the long way.
     const LOOP_MAZE: &str = "name = \"loop\"\ngrid = \"\"\"\n#######\n#S...G#\n#.###.#\n#.....#\n#######\n\"\"\"\n";

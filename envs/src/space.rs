@@ -34,7 +34,7 @@ impl BoxSpace {
         self.low
             .iter()
             .zip(&self.high)
-            .map(|(&l, &h)| if l.is_finite() && h.is_finite() { l + (h - l) * rng.random::<f64>() } else { crate::rng::standard_normal(rng) })
+            .map(|(&l, &h)| if l.is_finite() && h.is_finite() { l + (h - l) * rng.random::<f64>() } else { waymark_base::rng::standard_normal(rng) })
             .collect()
     }
 }

@@ -3,8 +3,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::maze::{CellIdx, MazeGrid};
-use crate::rng::{rng_from_seed, uniform};
 use rand::RngExt;
+use waymark_base::rng::{rng_from_seed, uniform};
 
 /// One fixed start/goal pair in world metres.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use crate::env::{Env, Info, ResetOptions, Step};
 use crate::error::EnvError;
-use crate::rng::derive_seed;
+use waymark_base::rng::derive_seed;
 
 /// What happens to a sub-env whose episode ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -4,8 +4,8 @@
 use anyhow::Result;
 use clap::Subcommand;
 
-use waymark_agents::agent::{default_config, named_configs};
-use waymark_agents::preset::{BUILTIN, MAZE_SETTINGS, Preset};
+use waymark_learn::agent::{default_config, named_configs};
+use waymark_learn::preset::{BUILTIN, MAZE_SETTINGS, Preset};
 
 /// Lists agents, or prints one agent's default config as JSON.
 pub fn run_agents(name: Option<String>) -> Result<()> {

@@ -16,7 +16,7 @@ use waymark_registry::Registry;
 
 use super::eval::{EvalArgs, evaluate};
 use super::train::{TrainArgs, preset_dataset, train};
-use waymark_agents::Preset;
+use waymark_learn::Preset;
 
 #[derive(Args)]
 #[command(args_conflicts_with_subcommands = true)]

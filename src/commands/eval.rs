@@ -16,12 +16,12 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use waymark::record::{EpisodeTrace, Recorder, task_counts};
-use waymark_agents::Agent;
-use waymark_agents::agent::config_with_overrides;
-use waymark_datasets::fsutil::write_atomic;
+use waymark_base::atomic::write_atomic;
+use waymark_base::rng::{derive_seed, rng_from_seed};
 use waymark_envs::maze::{CELL_SIZE, MazeGrid};
-use waymark_envs::rng::{derive_seed, rng_from_seed};
 use waymark_envs::{Env, MazeEnv, ResetOptions};
+use waymark_learn::Agent;
+use waymark_learn::agent::config_with_overrides;
 use waymark_registry::{EnvSpec, Registry};
 
 use super::train::{RunFile, load_agent, maze_facts};
@@ -235,7 +235,7 @@ pub fn evaluate(args: &EvalArgs, registry: &Registry) -> Result<(EvalReport, Vec
     let probe = spec.make().with_context(|| format!("cannot build {env_id}"))?;
     let obs_dim = probe.observation_space().dim();
     let action_dim = probe.action_space().dim();
-    let ctx = waymark_agents::AgentContext { obs_dim, goal_dim: obs_dim, action_dim, seed: 0, maze: Some(maze_facts(probe.grid())) };
+    let ctx = waymark_learn::AgentContext { obs_dim, goal_dim: obs_dim, action_dim, seed: 0, maze: Some(maze_facts(probe.grid())) };
     // A checkpoint for other dimensions fails to load with the mismatching tensor named.
     let (agent, restored) = load_agent(&run, &args.run, &ctx)?;
     let step = restored.step;

@@ -9,8 +9,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use waymark::record::{EpisodeTrace, Recorder, task_counts};
+use waymark_base::rng::{derive_seed, rng_from_seed};
 use waymark_envs::oracle::{GaitParams, OracleNavigator};
-use waymark_envs::rng::{derive_seed, rng_from_seed};
 use waymark_envs::{Env, MazeEnv, ResetOptions};
 use waymark_registry::{EnvSpec, Registry};
 

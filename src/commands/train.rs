@@ -19,17 +19,17 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use waymark::record::Recorder;
-use waymark_agents::agent::{config_from_json, config_with_overrides, default_config};
-use waymark_agents::nn::checkpoint;
-use waymark_agents::preset::{apply_maze_settings, apply_preset_settings};
-use waymark_agents::{Agent, AgentConfig, AgentContext, GoalBatch, GoalSampler, MazeFacts, Preset};
+use waymark_base::atomic::write_atomic;
+use waymark_base::rng::{derive_seed, rng_from_seed};
 use waymark_datasets::cache::{cached_path, data_dir};
 use waymark_datasets::collect::{COLLECTOR_VERSION, CollectSettings};
-use waymark_datasets::fsutil::write_atomic;
 use waymark_datasets::npz::val_path;
 use waymark_datasets::{Dataset, read_npz_with_val};
 use waymark_envs::maze::{CELL_SIZE, MazeGrid};
-use waymark_envs::rng::{derive_seed, rng_from_seed};
+use waymark_learn::agent::{config_from_json, config_with_overrides, default_config};
+use waymark_learn::nn::checkpoint;
+use waymark_learn::preset::{apply_maze_settings, apply_preset_settings};
+use waymark_learn::{Agent, AgentConfig, AgentContext, GoalBatch, GoalSampler, MazeFacts, Preset};
 use waymark_registry::Registry;
 
 use super::collect::collect_or_reuse;

@@ -24,19 +24,19 @@ use std::sync::Mutex;
 use candle_core::{Tensor, Var};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
+use waymark_base::rng::{WaymarkRng, rng_from_seed};
 use waymark_datasets::Dataset;
-use waymark_envs::rng::{WaymarkRng, rng_from_seed};
 
 use super::inference::{Control, InferenceConfig, PlanEvent, PlanFollower, best_plan};
 use super::planner::{Planner, PlannerConfig};
 use super::sequences::{Token, clean, stitch};
 use super::tokenizer::{Tokenizer, TokenizerConfig, TripletBatch, TripletSampler, token_consistency};
-use crate::agent::{AgentEvent, BatchTensors, LandmarkMap, NamedConfig, gradient_step, group_tensors, load_groups, xy_of};
-use crate::ivl::{IvlInputs, IvlLearner, IvlSettings};
-use crate::nn::checkpoint::{counter_from, counter_tensor};
-use crate::nn::goal_value::IvlBatch;
-use crate::nn::{Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig, tensor};
-use crate::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
+use waymark_learn::agent::{AgentEvent, BatchTensors, LandmarkMap, NamedConfig, gradient_step, group_tensors, load_groups, xy_of};
+use waymark_learn::ivl::{IvlInputs, IvlLearner, IvlSettings};
+use waymark_learn::nn::checkpoint::{counter_from, counter_tensor};
+use waymark_learn::nn::goal_value::IvlBatch;
+use waymark_learn::nn::{Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig, tensor};
+use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
 
 /// `pi_landmark` and its value (paper's "Low subgoal policy" table).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -690,7 +690,7 @@ mod tests {
 
     #[test]
     fn named_variants_round_trip_and_take_the_maze_tables_of_their_type() {
-        use crate::agent::{config_from_json, default_config};
+        use waymark_learn::agent::{config_from_json, default_config};
         for name in ["qphil", "qphil-noaug", "qphil-noncontrastive", "qphil-markov", "qphil-replan"] {
             let config = default_config(name).unwrap();
             let json = serde_json::to_value(&config).unwrap();
@@ -701,7 +701,7 @@ mod tests {
             assert!(config_from_json(bad).unwrap_err().to_string().contains("not_a_field"), "{name}");
         }
         // [ultra.qphil] reaches a variant, which keeps its own settings.
-        let (tuned, applied) = crate::preset::apply_maze_settings(default_config("qphil-noaug").unwrap(), "ultra").unwrap();
+        let (tuned, applied) = waymark_learn::preset::apply_maze_settings(default_config("qphil-noaug").unwrap(), "ultra").unwrap();
         assert!(applied);
         let json = serde_json::to_value(&tuned).unwrap();
         assert_eq!((json["name"].as_str(), json["stitching"].as_bool()), (Some("qphil-noaug"), Some(false)));

@@ -10,3 +10,5 @@ pub mod inference;
 pub mod planner;
 pub mod sequences;
 pub mod tokenizer;
+
+pub use agent::QphilConfig;

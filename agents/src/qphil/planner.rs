@@ -12,12 +12,12 @@
 use rand::RngExt;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
-use waymark_envs::rng::WaymarkRng;
+use waymark_base::rng::WaymarkRng;
 
 use super::sequences::Token;
-use crate::agent::{AgentError, Metrics, gradient_step};
-use crate::nn::transformer::{Mode, Transformer, TransformerConfig, cross_entropy, softmax_last};
-use crate::nn::{Adam, AdamConfig};
+use waymark_learn::agent::{AgentError, Metrics, gradient_step};
+use waymark_learn::nn::transformer::{Mode, Transformer, TransformerConfig, cross_entropy, softmax_last};
+use waymark_learn::nn::{Adam, AdamConfig};
 
 /// The planner's settings; defaults are the paper's ("Transformer hyper-parameters").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -209,13 +209,13 @@ impl Planner {
 
     /// Every tensor of the planner, for checkpoints.
     pub fn state(&self) -> Result<Vec<(String, candle_core::Tensor)>, AgentError> {
-        let mut tensors = crate::agent::group_tensors(&self.transformer.params("planner"));
+        let mut tensors = waymark_learn::agent::group_tensors(&self.transformer.params("planner"));
         tensors.extend(self.optimizer.state()?);
         Ok(tensors)
     }
 
     pub fn load_state(&mut self, tensors: &std::collections::HashMap<String, candle_core::Tensor>) -> Result<(), AgentError> {
-        crate::agent::load_groups(&self.transformer.params("planner"), tensors)?;
+        waymark_learn::agent::load_groups(&self.transformer.params("planner"), tensors)?;
         Ok(self.optimizer.load_state(tensors)?)
     }
 }
@@ -235,7 +235,7 @@ fn sample(probs: &[f32], rng: &mut WaymarkRng) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use waymark_envs::rng::rng_from_seed;
+    use waymark_base::rng::rng_from_seed;
 
     /// Shortest paths between every pair of nodes of a small tree (unique paths):
     ///   0 - 1 - 2 - 3

@@ -25,7 +25,7 @@ use std::collections::{HashMap, HashSet};
 
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
-use waymark_envs::rng::WaymarkRng;
+use waymark_base::rng::WaymarkRng;
 
 /// A landmark index (a codebook entry).
 pub type Token = u32;
@@ -185,7 +185,7 @@ pub fn stitch(sequences: &mut Vec<Vec<Token>>, max_new: usize, rng: &mut Waymark
 #[cfg(test)]
 mod tests {
     use super::*;
-    use waymark_envs::rng::rng_from_seed;
+    use waymark_base::rng::rng_from_seed;
 
     #[test]
     fn compress_is_the_papers_example() {

@@ -28,12 +28,12 @@
 use candle_core::{D, Tensor};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
+use waymark_base::rng::{WaymarkRng, standard_normal};
 use waymark_datasets::Dataset;
-use waymark_envs::rng::{WaymarkRng, standard_normal};
 
 use super::sequences::Token;
-use crate::agent::{AgentError, Metrics, gradient_step};
-use crate::nn::{Activation, Adam, AdamConfig, Mlp, MlpSpec, tensor};
+use waymark_learn::agent::{AgentError, Metrics, gradient_step};
+use waymark_learn::nn::{Activation, Adam, AdamConfig, Mlp, MlpSpec, tensor};
 
 /// The tokenizer's settings; defaults are the paper's medium-maze values.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -448,7 +448,7 @@ impl Tokenizer {
     pub fn load_state(&mut self, tensors: &std::collections::HashMap<String, Tensor>) -> Result<(), AgentError> {
         let groups =
             [("tokenizer.encoder".to_string(), self.encoder.params().clone()), ("tokenizer.decoder".to_string(), self.decoder.params().clone())];
-        crate::agent::load_groups(&groups, tensors)?;
+        waymark_learn::agent::load_groups(&groups, tensors)?;
         let (k, dim) = (self.k, self.config.latent_dim);
         for (name, target, len) in [
             ("tokenizer.codebook", &mut self.codebook, k * dim),
@@ -488,7 +488,7 @@ pub fn token_consistency(tokens: &[Token], trajectories: impl IntoIterator<Item 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use waymark_envs::rng::rng_from_seed;
+    use waymark_base::rng::rng_from_seed;
 
     fn t(v: Vec<f32>, shape: (usize, usize)) -> Tensor {
         tensor(v, shape).unwrap()

@@ -21,8 +21,8 @@
 
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
+use waymark_base::rng::WaymarkRng;
 use waymark_datasets::Dataset;
-use waymark_envs::rng::WaymarkRng;
 
 /// The sampler's settings; defaults are OGBench's for GCIQL and HIQL (γ = 0.99, value goals
 /// 0.2 / 0.5 / 0.3 with geometric future offsets, actor goals uniform over the future).
@@ -256,9 +256,9 @@ fn gather(data: &[f32], cols: usize, rows: &[u32], offset: usize, out: &mut Vec<
 #[cfg(test)]
 mod tests {
     use super::*;
+    use waymark_base::rng::rng_from_seed;
     use waymark_datasets::dataset::ends_from_lengths;
     use waymark_datasets::{DatasetParts, Matrix};
-    use waymark_envs::rng::rng_from_seed;
 
     /// Trajectories of the given lengths; observation row `i` is `[i]`.
     fn trajectories(lengths: &[usize]) -> Dataset {

@@ -22,7 +22,7 @@ pub fn save(path: &Path, tensors: &[(String, Tensor)], metadata: &HashMap<String
     }
     let views = tensors.iter().map(|(n, t)| (n.as_str(), t));
     let bytes = safetensors::serialize(views, Some(metadata.clone())).map_err(|e| error(path, e))?;
-    waymark_datasets::fsutil::write_atomic(path, &bytes).map_err(|e| error(path, e))
+    waymark_base::atomic::write_atomic(path, &bytes).map_err(|e| error(path, e))
 }
 
 /// Tensors by name and the string metadata of a checkpoint file.

@@ -159,20 +159,4 @@ mod tests {
         assert_eq!((paper.actor_hidden.clone(), paper.value_hidden.clone()), (None, None));
         assert!(Preset::load("huge").unwrap_err().contains("smoke, quick, paper"));
     }
-
-    /// The budgets the committed results ran on stay loadable, `[agents]` tables included.
-    #[test]
-    fn results_presets_load_and_apply_to_qphil() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/results/presets");
-        let mut loaded = 0;
-        for entry in std::fs::read_dir(&dir).unwrap() {
-            let path = entry.unwrap().path();
-            let preset = Preset::load(path.to_str().unwrap()).unwrap();
-            let config: Box<dyn AgentConfig> = Box::new(crate::qphil::agent::QphilConfig::default());
-            let (_, applied) = apply_preset_settings(config, &preset).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-            assert_eq!(applied, preset.agents.contains_key("qphil"), "{}", path.display());
-            loaded += 1;
-        }
-        assert!(loaded >= 2, "{loaded} presets in {}", dir.display());
-    }
 }

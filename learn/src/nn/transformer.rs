@@ -16,7 +16,7 @@
 use candle_core::{D, DType, Device, Tensor, Var};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
-use waymark_envs::rng::WaymarkRng;
+use waymark_base::rng::WaymarkRng;
 
 use super::{NnError, init};
 
@@ -371,7 +371,7 @@ pub fn cross_entropy(logits: &Tensor, targets: &[Vec<Option<u32>>]) -> Result<Te
 #[cfg(test)]
 mod tests {
     use super::*;
-    use waymark_envs::rng::rng_from_seed;
+    use waymark_base::rng::rng_from_seed;
 
     fn small() -> TransformerConfig {
         TransformerConfig { d_model: 16, heads: 2, feed_forward: 16, encoder_layers: 1, decoder_layers: 1, dropout: 0.0, max_len: 8 }

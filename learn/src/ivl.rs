@@ -2,12 +2,12 @@
 //! regression toward `r + gamma V_targ(s', g)` (IVL, [`ivl_value_loss`]) and a Gaussian actor
 //! extracted by AWR with the advantage `V(s', g) - V(s, g)`.
 //!
-//! It is GCIVL (the HIQL paper's "GC-IQL", `baselines/src/gcivl.rs`) and both of QPHIL's
+//! It is GCIVL (the HIQL paper's "GC-IQL", `agents/src/gcivl.rs`) and both of QPHIL's
 //! low-level policies (`pi_landmark` on landmark-relabelled goals, `pi_goal` on raw goals;
 //! paper eq. `pigoal`), so it lives here once.
 
 use candle_core::{Tensor, Var};
-use waymark_envs::rng::WaymarkRng;
+use waymark_base::rng::WaymarkRng;
 
 use crate::agent::{AgentError, Metrics, concat_rows, rows_tensor, scalar_mean};
 use crate::nn::goal_value::{IvlBatch, ivl_value_loss};

@@ -4,7 +4,7 @@
 
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
-use waymark_envs::rng::WaymarkRng;
+use waymark_base::rng::WaymarkRng;
 
 use super::mlp::{Mlp, MlpSpec};
 use super::{Activation, NnError};
@@ -136,7 +136,7 @@ impl GaussianPolicy {
             .into_iter()
             .map(|row| {
                 let noisy = row.iter().zip(&std);
-                noisy.map(|(m, s)| (*m as f64 + waymark_envs::rng::standard_normal(rng) * temperature * *s as f64) as f32).collect()
+                noisy.map(|(m, s)| (*m as f64 + waymark_base::rng::standard_normal(rng) * temperature * *s as f64) as f32).collect()
             })
             .collect())
     }
@@ -160,7 +160,7 @@ impl GaussianPolicy {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use waymark_envs::rng::rng_from_seed;
+    use waymark_base::rng::rng_from_seed;
 
     #[test]
     fn log_prob_is_the_gaussian_density_and_the_log_std_is_clipped() {

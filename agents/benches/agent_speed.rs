@@ -1,19 +1,19 @@
 //! Update steps per second of each baseline agent at each built-in preset's network and batch
 //! sizes, on synthetic AntMaze-shaped data (29-dim observations and goals, 8-dim actions).
 //!
-//! `cargo bench -p waymark-baselines --bench agent_speed -- [--agents gcbc,hiql] [--presets smoke,quick,paper]
+//! `cargo bench -p waymark-agents --bench agent_speed -- [--agents gcbc,hiql] [--presets smoke,quick,paper]
 //! [--steps 50] [--threads 2]`; every registered agent by default.
 
 use std::time::Instant;
 
 use rand::RngExt;
-use waymark_agents::agent::{default_config, named_configs};
-use waymark_agents::{AgentContext, GoalBatch, GoalSampler, Preset};
+use waymark_base::rng::rng_from_seed;
 use waymark_datasets::dataset::ends_from_lengths;
 use waymark_datasets::{Dataset, DatasetParts, Matrix};
-use waymark_envs::rng::rng_from_seed;
+use waymark_learn::agent::{default_config, named_configs};
+use waymark_learn::{AgentContext, GoalBatch, GoalSampler, Preset};
 // Linked so its agents register themselves.
-use waymark_baselines as _;
+use waymark_agents as _;
 
 const OBS_DIM: usize = 29;
 const ACTION_DIM: usize = 8;

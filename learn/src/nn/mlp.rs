@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex};
 
 use candle_core::{CpuStorage, CustomOp2, Device, Layout, Shape, Storage, Tensor, Var};
 use serde::{Deserialize, Serialize};
-use waymark_envs::rng::WaymarkRng;
+use waymark_base::rng::WaymarkRng;
 
 use super::kernels::{self, Activation, HiddenCache, HiddenGrads, HiddenParams, HiddenSaved, Operand};
 use super::{NnError, init};
@@ -355,7 +355,7 @@ impl CustomOp2 for MlpOp {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use waymark_envs::rng::rng_from_seed;
+    use waymark_base::rng::rng_from_seed;
 
     fn spec(activation: Activation, layer_norm: bool) -> MlpSpec {
         MlpSpec { input: 5, hidden: vec![7, 6], output: 3, activation, layer_norm, output_init_scale: 1.0 }

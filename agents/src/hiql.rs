@@ -29,12 +29,12 @@ use std::collections::HashMap;
 
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean};
-use waymark_agents::nn::goal_value::{ivl_value_loss, length_normalize};
-use waymark_agents::nn::losses::awr_loss;
-use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalRepConfig, GoalValue, GoalValueConfig};
-use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
-use waymark_envs::rng::{WaymarkRng, rng_from_seed};
+use waymark_base::rng::{WaymarkRng, rng_from_seed};
+use waymark_learn::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean};
+use waymark_learn::nn::goal_value::{ivl_value_loss, length_normalize};
+use waymark_learn::nn::losses::awr_loss;
+use waymark_learn::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalRepConfig, GoalValue, GoalValueConfig};
+use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
 
 /// HIQL's settings; defaults are OGBench's (`hiql`), [`HiqlConfig::paper`] the HIQL repository's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

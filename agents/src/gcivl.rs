@@ -16,11 +16,11 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups};
-use waymark_agents::ivl::{IvlInputs, IvlLearner, IvlSettings};
-use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig};
-use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
-use waymark_envs::rng::{WaymarkRng, rng_from_seed};
+use waymark_base::rng::{WaymarkRng, rng_from_seed};
+use waymark_learn::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups};
+use waymark_learn::ivl::{IvlInputs, IvlLearner, IvlSettings};
+use waymark_learn::nn::{Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig};
+use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
 
 /// GCIVL's settings; defaults are OGBench's (`gcivl`), [`GcivlConfig::paper`] the HIQL
 /// repository's.

@@ -5,15 +5,15 @@
 //! - value: 58 -> 512x3 (GELU(tanh) + LayerNorm) -> 1, batch 1024
 //! - policy: 58 -> 256x2 (ReLU) -> 16, batch 1024
 //!
-//! `cargo bench -p waymark-agents --bench learning_speed -- [--threads N] [--warmup W]
+//! `cargo bench -p waymark-learn --bench learning_speed -- [--threads N] [--warmup W]
 //! [--steps S] [--only value|policy] [--json]`
 
 use std::time::Instant;
 
 use candle_core::Tensor;
 use rand::RngExt;
-use waymark_agents::nn::{Activation, Adam, AdamConfig, Mlp, MlpSpec, tensor};
-use waymark_envs::rng::rng_from_seed;
+use waymark_base::rng::rng_from_seed;
+use waymark_learn::nn::{Activation, Adam, AdamConfig, Mlp, MlpSpec, tensor};
 
 const BATCH: usize = 1024;
 const INPUT: usize = 58;

@@ -1,7 +1,7 @@
 //! Weight initialisation from waymark's own seeded RNG (candle's CPU RNG cannot be seeded).
 
 use rand::RngExt;
-use waymark_envs::rng::WaymarkRng;
+use waymark_base::rng::WaymarkRng;
 
 /// jaxrl_m's `default_init(scale)`: `variance_scaling(scale, "fan_avg", "uniform")`, i.e.
 /// `U(-l, l)` with `l = sqrt(3 * scale / ((fan_in + fan_out) / 2))`.
@@ -15,7 +15,7 @@ pub fn variance_scaling_uniform(weights: &mut [f32], fan_in: usize, fan_out: usi
 #[cfg(test)]
 mod tests {
     use super::*;
-    use waymark_envs::rng::rng_from_seed;
+    use waymark_base::rng::rng_from_seed;
 
     #[test]
     fn variance_matches_the_scaling_rule() {

@@ -5,12 +5,12 @@
 use std::collections::HashMap;
 
 use candle_core::Tensor;
-use waymark_agents::agent::{config_from_json, default_config, named_configs};
-use waymark_agents::{AgentContext, GoalBatch, GoalSampler};
-use waymark_baselines as _;
+use waymark_agents as _;
+use waymark_base::rng::rng_from_seed;
 use waymark_datasets::dataset::ends_from_lengths;
 use waymark_datasets::{Dataset, DatasetParts, Matrix};
-use waymark_envs::rng::rng_from_seed;
+use waymark_learn::agent::{config_from_json, default_config, named_configs};
+use waymark_learn::{AgentContext, GoalBatch, GoalSampler};
 
 const BASELINES: [&str; 11] =
     ["gcbc", "gcbc-paper", "gcbc-xy", "gciql", "gcivl", "gcivl-paper", "hgcbc", "hiql", "hiql-paper", "hiql-norep", "hiql-norep-paper"];
@@ -31,7 +31,7 @@ fn circle_data() -> Dataset {
 }
 
 /// The agent `name` with small networks and a fast learning rate.
-fn small_config(name: &str) -> Box<dyn waymark_agents::AgentConfig> {
+fn small_config(name: &str) -> Box<dyn waymark_learn::AgentConfig> {
     let mut json = serde_json::to_value(default_config(name).unwrap()).unwrap();
     shrink(&mut json);
     config_from_json(json).unwrap()
@@ -154,7 +154,7 @@ fn hiql_norep_subgoals_are_state_offsets() {
 
 #[test]
 fn maze_settings_name_real_fields_and_reach_the_config() {
-    use waymark_agents::preset::{MAZE_SETTINGS, apply_maze_settings};
+    use waymark_learn::preset::{MAZE_SETTINGS, apply_maze_settings};
     let table: toml::Table = toml::from_str(MAZE_SETTINGS).unwrap();
     for (maze, agents) in &table {
         for agent in agents.as_table().unwrap().keys() {
@@ -182,7 +182,7 @@ fn maze_settings_name_real_fields_and_reach_the_config() {
 
 #[test]
 fn a_preset_sets_every_network_of_an_agent() {
-    let mut preset = waymark_agents::Preset::load("smoke").unwrap();
+    let mut preset = waymark_learn::Preset::load("smoke").unwrap();
     preset.actor_hidden = Some(vec![16]);
     preset.value_hidden = Some(vec![24]);
     for (name, actors, values) in [
@@ -205,7 +205,7 @@ fn a_preset_sets_every_network_of_an_agent() {
 
 #[test]
 fn a_representation_subgoal_decodes_to_the_place_it_represents() {
-    use waymark_agents::nn::{GoalRepConfig, GoalValue, GoalValueConfig};
+    use waymark_learn::nn::{GoalRepConfig, GoalValue, GoalValueConfig};
     let mut rng = rng_from_seed(3);
     let config = GoalValueConfig {
         hidden: vec![32, 32],
@@ -217,9 +217,9 @@ fn a_representation_subgoal_decodes_to_the_place_it_represents() {
     // the high policy would propose.
     let obs = [1.0f32, 2.0, 0.5, -0.5, 4.0, 1.0, -0.2, 0.1];
     let targets = [1.7f32, 1.2, 0.5, -0.5, 3.1, 1.3, -0.2, 0.1];
-    let t = |v: &[f32]| waymark_agents::agent::rows_tensor(v, 2).unwrap();
+    let t = |v: &[f32]| waymark_learn::agent::rows_tensor(v, 2).unwrap();
     let z = value.goal_rep_detached(&t(&obs), &t(&targets)).unwrap();
-    let decoded = waymark_baselines::hiql::decode_subgoal(&value, &obs, &z, 2.5).unwrap();
+    let decoded = waymark_agents::hiql::decode_subgoal(&value, &obs, &z, 2.5).unwrap();
     for (k, goal) in decoded.iter().enumerate() {
         let (tx, ty) = (targets[4 * k], targets[4 * k + 1]);
         // The fine grid's spacing is 2.5 / 16 m; measured: 0.08 and 0.04 m off.
@@ -265,4 +265,20 @@ fn named_configs_carry_their_sources_settings() {
     // HGCBC is the HIQL repository's command: its actors and no weighting.
     let hgcbc = get("hgcbc");
     assert_eq!((actor(&hgcbc, "low_actor"), hgcbc["low_temperature"].as_f64()), (paper_actor, Some(0.0)));
+}
+
+/// The budgets the committed results ran on stay loadable, `[agents]` tables included.
+#[test]
+fn results_presets_load_and_apply_to_qphil() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/results/presets");
+    let mut loaded = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let preset = waymark_learn::Preset::load(path.to_str().unwrap()).unwrap();
+        let config: Box<dyn waymark_learn::AgentConfig> = Box::new(waymark_agents::QphilConfig::default());
+        let (_, applied) = waymark_learn::preset::apply_preset_settings(config, &preset).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert_eq!(applied, preset.agents.contains_key("qphil"), "{}", path.display());
+        loaded += 1;
+    }
+    assert!(loaded >= 2, "{loaded} presets in {}", dir.display());
 }

@@ -3,9 +3,9 @@
 
 use candle_core::Tensor;
 use serde_json::Value;
-use waymark_agents::nn::goal_value::{ivl_loss_from_values, length_normalize};
-use waymark_agents::nn::losses::{awr_loss, ddpg_bc_loss};
-use waymark_agents::nn::tensor;
+use waymark_learn::nn::goal_value::{ivl_loss_from_values, length_normalize};
+use waymark_learn::nn::losses::{awr_loss, ddpg_bc_loss};
+use waymark_learn::nn::tensor;
 
 fn fixtures() -> Value {
     serde_json::from_str(include_str!("fixtures/losses.json")).unwrap()

@@ -14,10 +14,10 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{NamedConfig, concat_rows, gradient_step, group_tensors, load_groups};
-use waymark_agents::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig};
-use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalInput, GoalSamplerConfig, Metrics, Preset};
-use waymark_envs::rng::{WaymarkRng, rng_from_seed};
+use waymark_base::rng::{WaymarkRng, rng_from_seed};
+use waymark_learn::agent::{NamedConfig, concat_rows, gradient_step, group_tensors, load_groups};
+use waymark_learn::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig};
+use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalInput, GoalSamplerConfig, Metrics, Preset};
 
 /// GCBC's settings; defaults are OGBench's (`gcbc`), [`GcbcConfig::paper`] the HIQL repository's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -119,7 +119,7 @@ impl Gcbc {
     fn loss(&self, batch: &GoalBatch) -> Result<Tensor, AgentError> {
         let goals = self.goal_input.select(&batch.actor_goals, batch.size);
         let inputs = concat_rows(&batch.observations, &goals, batch.size)?;
-        let actions = waymark_agents::nn::tensor(batch.actions.clone(), (batch.size, self.actor.action_dim()))?;
+        let actions = waymark_learn::nn::tensor(batch.actions.clone(), (batch.size, self.actor.action_dim()))?;
         bc_loss(&self.actor, &inputs, &actions)
     }
 }
@@ -162,10 +162,10 @@ mod tests {
     fn bc_loss_is_the_mean_negative_log_likelihood() {
         let mut rng = rng_from_seed(0);
         let actor = GaussianPolicy::new(GaussianPolicyConfig::default(), 2, 1, &mut rng).unwrap();
-        let inputs = waymark_agents::nn::tensor(vec![0.0, 0.0, 0.0, 0.0], (2, 2)).unwrap();
+        let inputs = waymark_learn::nn::tensor(vec![0.0, 0.0, 0.0, 0.0], (2, 2)).unwrap();
         let mean = actor.mode(&inputs).unwrap().to_vec2::<f32>().unwrap();
         // std 1 at init: -log N(a) = 0.5 z^2 + 0.5 ln(2 pi) with z = 1 and 3.
-        let actions = waymark_agents::nn::tensor(vec![mean[0][0] + 1.0, mean[1][0] - 3.0], (2, 1)).unwrap();
+        let actions = waymark_learn::nn::tensor(vec![mean[0][0] + 1.0, mean[1][0] - 3.0], (2, 1)).unwrap();
         let loss = bc_loss(&actor, &inputs, &actions).unwrap().to_scalar::<f32>().unwrap() as f64;
         let expected = (0.5 + 4.5) / 2.0 + 0.5 * std::f64::consts::TAU.ln();
         assert!((loss - expected).abs() < 1e-5, "{loss} vs {expected}");

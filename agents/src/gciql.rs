@@ -10,12 +10,12 @@ use std::collections::HashMap;
 
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
-use waymark_agents::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean};
-use waymark_agents::nn::goal_value::{mean_of, min_of, sum_of};
-use waymark_agents::nn::losses::{ddpg_bc_loss, expectile_loss};
-use waymark_agents::nn::{Activation, Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, Mlp, MlpSpec, ValueEnsemble};
-use waymark_agents::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
-use waymark_envs::rng::{WaymarkRng, rng_from_seed};
+use waymark_base::rng::{WaymarkRng, rng_from_seed};
+use waymark_learn::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean};
+use waymark_learn::nn::goal_value::{mean_of, min_of, sum_of};
+use waymark_learn::nn::losses::{ddpg_bc_loss, expectile_loss};
+use waymark_learn::nn::{Activation, Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, Mlp, MlpSpec, ValueEnsemble};
+use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
 
 /// GCIQL's settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -208,7 +208,7 @@ impl Agent for Gciql {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use waymark_agents::nn::tensor;
+    use waymark_learn::nn::tensor;
 
     #[test]
     fn value_and_critic_losses_match_hand_computed_values() {

@@ -10,7 +10,7 @@
 
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
-use waymark_envs::rng::WaymarkRng;
+use waymark_base::rng::WaymarkRng;
 
 use super::losses::expectile_loss;
 use super::mlp::{Mlp, MlpSpec};
@@ -292,7 +292,7 @@ pub fn ivl_loss_from_values(
 mod tests {
     use super::super::tensor;
     use super::*;
-    use waymark_envs::rng::rng_from_seed;
+    use waymark_base::rng::rng_from_seed;
 
     #[test]
     fn length_normalize_gives_rows_of_length_sqrt_dim() {

@@ -1,7 +1,7 @@
 //! Value ensembles with Polyak-averaged target copies (HIQL's double V, OGBench's critics).
 
 use candle_core::{Tensor, Var};
-use waymark_envs::rng::WaymarkRng;
+use waymark_base::rng::WaymarkRng;
 
 use super::NnError;
 use super::mlp::{Mlp, MlpSpec};
@@ -71,7 +71,7 @@ pub fn polyak(online: &Mlp, target: &Mlp, tau: f64) -> Result<(), NnError> {
 mod tests {
     use super::*;
     use crate::nn::Activation;
-    use waymark_envs::rng::rng_from_seed;
+    use waymark_base::rng::rng_from_seed;
 
     #[test]
     fn targets_start_equal_and_follow_by_polyak_averaging() {

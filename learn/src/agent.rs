@@ -12,7 +12,7 @@
 use std::collections::HashMap;
 
 use candle_core::Tensor;
-use waymark_envs::rng::WaymarkRng;
+use waymark_base::rng::WaymarkRng;
 
 use crate::nn::NnError;
 use crate::nn::goal_value::IvlBatch;
