@@ -1,7 +1,7 @@
 # The two commands of the README: `make demo` and `make test`.
 MUJOCO_LIB := third_party/mujoco/lib/libmujoco.so.3.17.0
 
-.PHONY: setup demo test bench bench-torch
+.PHONY: setup demo test lint bench bench-torch
 setup: $(MUJOCO_LIB)
 	./scripts/setup-hdf5.sh
 
@@ -21,6 +21,11 @@ demo: setup
 
 test: setup
 	cargo test --workspace
+
+# The gate CI runs before the tests: formatting and every clippy warning as an error.
+lint: setup
+	cargo fmt --all --check
+	cargo clippy --workspace --all-targets -- -D warnings
 
 bench: setup
 	cargo bench -p waymark-envs --bench env_speed

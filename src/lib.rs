@@ -1,4 +1,14 @@
-//! The waymark harness library: recordings, the benchmark matrix and the pieces the CLI commands share.
+//! The waymark harness library: what the CLI commands call.
+//!
+//! - [`run`]: the run directory (run file with the full env spec, checkpoints, agent loading,
+//!   the agent context) and the seed tree,
+//! - [`train`]: the training loop, [`evaluate`]: episodes on the vector env under the shared
+//!   protocol,
+//! - [`matrix`]: benches of agents x envs x seeds (plan, shards, cells, table, the runner),
+//! - [`record`]: rerun recordings.
 
+pub mod evaluate;
 pub mod matrix;
 pub mod record;
+pub mod run;
+pub mod train;

@@ -19,9 +19,16 @@
 //! | `/episodes/<index>/torso` | `Points3D`, the torso at each step | `step` timeline |
 //! | `/episodes/<index>/torso_z` | `Scalars`, torso height (ant only) | `step` timeline |
 //! | `/episodes/<index>/action` | `Scalars`, one series per action dimension (`a0`, ...) | `step` timeline |
+//! | `/episodes/<index>/subgoal` | `Points3D`, the agent's subgoal or target landmark (HIQL, QPHIL) | `step` timeline |
+//! | `/episodes/<index>/value` | `Scalars`, the agent's `V(s, g)` (agents with a value) | `step` timeline |
+//! | `/episodes/<index>/events` | `TextLog`, the agent's events, one line per step that has any | `step` timeline |
+//! | `/episodes/<index>/<kind>` | a plan as `LineStrips3D` (`plan`), other event kinds as `Points3D` (`reached`, `left_plan`, `plan_misses_goal`) | `step` timeline |
 //! | `/summary/success`, `/summary/steps` | `Scalars`, 1/0 and episode length | `episode` timeline |
 //! | `/dataset/paths` | `LineStrips3D`, one torso path per dataset trajectory | static |
 //! | `/dataset/coverage` | `Boxes3D`, a floor tile per free cell coloured by visits | static |
+//! | `/landmarks/map`, `/landmarks/centres` | `Points3D`, a lattice over the free cells coloured by landmark, and the decoded landmarks (QPHIL) | static |
+//! | `/run/config`, `/eval/report` | `TextDocument`, the run file and the evaluation report (`eval --record`) | static |
+//! | `/curves/<split>/<metric>` | `Scalars`, the training curves (`train.rrd`) | `train_step` timeline |
 //!
 //! Everything about an episode is sent in a handful of `send_columns`/`log_static` calls, never
 //! one call per step, so recording costs little next to the physics (rerun-io/rerun#6031: per-row

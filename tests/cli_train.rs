@@ -364,7 +364,10 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     // Its report goes beside the default one, not over it, and names the 4 episodes that
     // depart from the preset's 20.
     assert!(run.join("eval.set.e4.json").exists() && run.join("eval.json").exists());
-    assert!(stderr(&set(&["inference.replann=never"])).contains("no field `replann` there; its fields are plan_samples, replan"));
+    // Issue 20's inference changes, by name: resync after a drift, the nearest-to-goal fallback.
+    let resync = json(&set(&["inference.replan=resync", "inference.fallback=nearest_goal", "inference.plan_samples=4"]));
+    assert_eq!(resync["episodes"], 4, "{resync}");
+    assert!(stderr(&set(&["inference.replann=never"])).contains("no field `replann` there; its fields are fallback, plan_samples, replan"));
     assert!(stderr(&set(&["inference.plan_samples=many"])).contains("plan_samples"));
     assert!(stderr(&set(&["type=hiql"])).contains("agent type"));
     // The report sums up the events of the failed and the successful episodes: every episode

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use waymark_base::rng::{WaymarkRng, rng_from_seed};
 use waymark_learn::agent::{NamedConfig, concat_rows, gradient_step, group_tensors, load_groups};
 use waymark_learn::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig};
-use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalInput, GoalSamplerConfig, Metrics, Preset};
+use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalInput, GoalSamplerConfig, Metrics, Preset, Rows};
 
 /// GCBC's settings; defaults are OGBench's (`gcbc`), [`GcbcConfig::paper`] the HIQL repository's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -117,8 +117,9 @@ pub fn bc_loss(actor: &GaussianPolicy, inputs: &Tensor, actions: &Tensor) -> Res
 
 impl Gcbc {
     fn loss(&self, batch: &GoalBatch) -> Result<Tensor, AgentError> {
-        let goals = self.goal_input.select(&batch.actor_goals, batch.size);
-        let inputs = concat_rows(&batch.observations, &goals, batch.size)?;
+        let goals = Rows::split(&batch.actor_goals, batch.size)?;
+        let selected = self.goal_input.select(goals);
+        let inputs = concat_rows(Rows::split(&batch.observations, batch.size)?, Rows::new(&selected, self.goal_input.width(goals.width()))?)?;
         let actions = waymark_learn::nn::tensor(batch.actions.clone(), (batch.size, self.actor.action_dim()))?;
         bc_loss(&self.actor, &inputs, &actions)
     }
@@ -137,8 +138,9 @@ impl Agent for Gcbc {
         Ok(vec![("actor/loss".to_string(), self.loss(batch)?.to_scalar::<f32>()? as f64)])
     }
 
-    fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
-        let inputs = concat_rows(observations, &self.goal_input.select(goals, rows), rows)?;
+    fn act(&self, observations: Rows, goals: Rows, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        let selected = self.goal_input.select(goals);
+        let inputs = concat_rows(observations, Rows::new(&selected, self.goal_input.width(goals.width()))?)?;
         Ok(self.actor.act(&inputs, temperature, rng)?)
     }
 

@@ -11,11 +11,11 @@ use std::collections::HashMap;
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
 use waymark_base::rng::{WaymarkRng, rng_from_seed};
-use waymark_learn::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean};
+use waymark_learn::agent::{BatchTensors, NamedConfig, concat_rows, gradient_step, group_tensors, load_groups, scalar_mean};
 use waymark_learn::nn::goal_value::{mean_of, min_of, sum_of};
 use waymark_learn::nn::losses::{ddpg_bc_loss, expectile_loss};
 use waymark_learn::nn::{Activation, Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, Mlp, MlpSpec, ValueEnsemble};
-use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
+use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset, RecordingHooks, Rows};
 
 /// GCIQL's settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -183,14 +183,12 @@ impl Agent for Gciql {
         Ok(self.loss(batch)?.1)
     }
 
-    fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
-        let input = Tensor::cat(&[&rows_tensor(observations, rows)?, &rows_tensor(goals, rows)?], 1)?;
-        Ok(self.actor.act(&input, temperature, rng)?)
+    fn act(&self, observations: Rows, goals: Rows, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        Ok(self.actor.act(&concat_rows(observations, goals)?, temperature, rng)?)
     }
 
-    fn value(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<f32>>, AgentError> {
-        let input = Tensor::cat(&[&rows_tensor(observations, rows)?, &rows_tensor(goals, rows)?], 1)?;
-        Ok(Some(self.value.forward_detached(&input)?.squeeze(1)?.to_vec1::<f32>()?))
+    fn recording(&self) -> Option<&dyn RecordingHooks> {
+        Some(self)
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
@@ -202,6 +200,13 @@ impl Agent for Gciql {
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
         load_groups(&self.checkpoint_groups(), tensors)?;
         Ok(self.optimizer.load_state(tensors)?)
+    }
+}
+
+impl RecordingHooks for Gciql {
+    fn values(&self, observations: Rows, goals: Rows) -> Result<Option<Vec<f32>>, AgentError> {
+        let input = concat_rows(observations, goals)?;
+        Ok(Some(self.value.forward_detached(&input)?.squeeze(1)?.to_vec1::<f32>()?))
     }
 }
 

@@ -20,7 +20,7 @@ use waymark_base::rng::{WaymarkRng, rng_from_seed};
 use waymark_learn::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups};
 use waymark_learn::ivl::{IvlInputs, IvlLearner, IvlSettings};
 use waymark_learn::nn::{Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig};
-use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
+use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset, RecordingHooks, Rows};
 
 /// GCIVL's settings; defaults are OGBench's (`gcivl`), [`GcivlConfig::paper`] the HIQL
 /// repository's.
@@ -157,12 +157,12 @@ impl Agent for Gcivl {
         Ok(self.loss(batch)?.1)
     }
 
-    fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
-        self.learner.act(observations, goals, rows, temperature, rng)
+    fn act(&self, observations: Rows, goals: Rows, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        self.learner.act(observations, goals, temperature, rng)
     }
 
-    fn value(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<f32>>, AgentError> {
-        Ok(Some(self.learner.values(observations, goals, rows)?))
+    fn recording(&self) -> Option<&dyn RecordingHooks> {
+        Some(self)
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
@@ -174,5 +174,11 @@ impl Agent for Gcivl {
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
         load_groups(&self.learner.checkpoint_groups(), tensors)?;
         Ok(self.optimizer.load_state(tensors)?)
+    }
+}
+
+impl RecordingHooks for Gcivl {
+    fn values(&self, observations: Rows, goals: Rows) -> Result<Option<Vec<f32>>, AgentError> {
+        Ok(Some(self.learner.values(observations, goals)?))
     }
 }

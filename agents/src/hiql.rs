@@ -34,7 +34,7 @@ use waymark_learn::agent::{BatchTensors, NamedConfig, gradient_step, group_tenso
 use waymark_learn::nn::goal_value::{ivl_value_loss, length_normalize};
 use waymark_learn::nn::losses::awr_loss;
 use waymark_learn::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalRepConfig, GoalValue, GoalValueConfig};
-use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
+use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset, RecordingHooks, Rows};
 
 /// HIQL's settings; defaults are OGBench's (`hiql`), [`HiqlConfig::paper`] the HIQL repository's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -370,9 +370,10 @@ impl Agent for Hiql {
         Ok(self.loss(batch)?.1)
     }
 
-    fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
-        let obs = rows_tensor(observations, rows)?;
-        let goals = rows_tensor(goals, rows)?;
+    fn act(&self, observations: Rows, goals: Rows, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        observations.check_pairs(&goals)?;
+        let obs = observations.tensor()?;
+        let goals = goals.tensor()?;
         let z = self.propose(&obs, &goals, temperature, rng)?;
         let goal_input = match self.value.as_ref().and_then(GoalValue::goal_rep_dim) {
             Some(_) => length_normalize(&z)?,
@@ -381,24 +382,8 @@ impl Agent for Hiql {
         Ok(self.low_actor.act(&Tensor::cat(&[&obs, &goal_input], 1)?, temperature, rng)?)
     }
 
-    fn value(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<f32>>, AgentError> {
-        let Some(v) = &self.value else {
-            return Ok(None);
-        };
-        let values = v.mean_value_detached(&rows_tensor(observations, rows)?, &rows_tensor(goals, rows)?)?;
-        Ok(Some(values.to_vec1::<f32>()?))
-    }
-
-    fn subgoals(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<Vec<f32>>>, AgentError> {
-        let obs = rows_tensor(observations, rows)?;
-        let z = self.propose(&obs, &rows_tensor(goals, rows)?, 0.0, &mut rng_from_seed(0))?;
-        match &self.value {
-            Some(v) if v.goal_rep_dim().is_some() => {
-                let steps = self.config.sampler.subgoal_steps.unwrap_or(1) as f32;
-                Ok(Some(decode_subgoal(v, observations, &length_normalize(&z)?, steps * SUBGOAL_SEARCH_METRES_PER_STEP)?))
-            }
-            _ => Ok(Some((&obs + &z)?.to_vec2::<f32>()?)),
-        }
+    fn recording(&self) -> Option<&dyn RecordingHooks> {
+        Some(self)
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
@@ -410,5 +395,30 @@ impl Agent for Hiql {
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
         load_groups(&self.checkpoint_groups(), tensors)?;
         Ok(self.optimizer.load_state(tensors)?)
+    }
+}
+
+impl RecordingHooks for Hiql {
+    fn values(&self, observations: Rows, goals: Rows) -> Result<Option<Vec<f32>>, AgentError> {
+        let Some(v) = &self.value else {
+            return Ok(None);
+        };
+        observations.check_pairs(&goals)?;
+        Ok(Some(v.mean_value_detached(&observations.tensor()?, &goals.tensor()?)?.to_vec1::<f32>()?))
+    }
+
+    /// The subgoal state each row heads for; `slots` do not matter (HIQL keeps no episode
+    /// state).
+    fn subgoals(&self, _slots: &[usize], observations: Rows, goals: Rows) -> Result<Option<Vec<Vec<f32>>>, AgentError> {
+        observations.check_pairs(&goals)?;
+        let obs = observations.tensor()?;
+        let z = self.propose(&obs, &goals.tensor()?, 0.0, &mut rng_from_seed(0))?;
+        match &self.value {
+            Some(v) if v.goal_rep_dim().is_some() => {
+                let steps = self.config.sampler.subgoal_steps.unwrap_or(1) as f32;
+                Ok(Some(decode_subgoal(v, observations.values(), &length_normalize(&z)?, steps * SUBGOAL_SEARCH_METRES_PER_STEP)?))
+            }
+            _ => Ok(Some((&obs + &z)?.to_vec2::<f32>()?)),
+        }
     }
 }

@@ -1,6 +1,7 @@
-//! Every registered baseline, through the plugin interface: it builds from its name, trains on
-//! a toy dataset with its losses falling, reports finite metrics, and a rebuilt agent with the
-//! saved state acts identically.
+//! Every registered agent, through the plugin interface: it builds from its name, trains on a
+//! toy dataset with its losses falling, reports finite metrics, and a rebuilt agent with the
+//! saved state acts identically. The tests iterate the registry, so a new agent is covered
+//! without editing them.
 
 use std::collections::HashMap;
 
@@ -10,14 +11,34 @@ use waymark_base::rng::rng_from_seed;
 use waymark_datasets::dataset::ends_from_lengths;
 use waymark_datasets::{Dataset, DatasetParts, Matrix};
 use waymark_learn::agent::{config_from_json, default_config, named_configs};
-use waymark_learn::{AgentContext, GoalBatch, GoalSampler};
+use waymark_learn::{Agent, AgentContext, GoalBatch, GoalSampler, Rows};
 
-const BASELINES: [&str; 11] =
-    ["gcbc", "gcbc-paper", "gcbc-xy", "gciql", "gcivl", "gcivl-paper", "hgcbc", "hiql", "hiql-paper", "hiql-norep", "hiql-norep-paper"];
+/// Names the registry must hold (the committed results use them).
+const KNOWN: [&str; 13] = [
+    "gcbc",
+    "gcbc-paper",
+    "gcbc-xy",
+    "gciql",
+    "gcivl",
+    "gcivl-paper",
+    "hgcbc",
+    "hiql",
+    "hiql-paper",
+    "hiql-norep",
+    "hiql-norep-paper",
+    "qphil",
+    "qphil-noaug",
+];
+
+/// Every registered agent name.
+fn registered() -> Vec<&'static str> {
+    named_configs().iter().map(|c| c.name).collect()
+}
 
 /// Three trajectories on a circle whose action is a smooth function of the state.
 fn circle_data() -> Dataset {
-    let lengths = [60, 80, 50];
+    // Longer than QPHIL's contrastive window of 100 steps.
+    let lengths = [150, 220, 130];
     let rows: usize = lengths.iter().sum();
     let obs = (0..rows).flat_map(|i| [(0.1 * i as f32).sin(), (0.1 * i as f32).cos()]).collect();
     let actions = (0..rows).map(|i| 0.8 * (0.2 * i as f32).sin()).collect();
@@ -37,7 +58,8 @@ fn small_config(name: &str) -> Box<dyn waymark_learn::AgentConfig> {
     config_from_json(json).unwrap()
 }
 
-/// Every `hidden` list becomes [32, 32] and every learning rate 3e-3.
+/// Every `hidden` list becomes [32, 32], every learning rate 3e-3, and whole-dataset stages
+/// (QPHIL's tokenizer and planner) run two epochs.
 fn shrink(value: &mut serde_json::Value) {
     if let Some(map) = value.as_object_mut() {
         for (key, v) in map.iter_mut() {
@@ -45,6 +67,8 @@ fn shrink(value: &mut serde_json::Value) {
                 *v = serde_json::json!([32, 32]);
             } else if key == "lr" {
                 *v = serde_json::json!(3e-3);
+            } else if key.starts_with("epochs") {
+                *v = serde_json::json!(2);
             } else {
                 shrink(v);
             }
@@ -53,10 +77,12 @@ fn shrink(value: &mut serde_json::Value) {
 }
 
 #[test]
-fn every_baseline_is_registered_under_its_name() {
-    let names: Vec<&str> = named_configs().iter().map(|c| c.name).collect();
-    for name in BASELINES {
+fn every_agent_is_registered_under_its_name() {
+    let names = registered();
+    for name in KNOWN {
         assert!(names.contains(&name), "{name} not in {names:?}");
+    }
+    for name in names {
         let config = default_config(name).unwrap();
         assert_eq!(config.name(), name);
         // The run file's JSON rebuilds the same config.
@@ -72,12 +98,15 @@ fn every_baseline_is_registered_under_its_name() {
 }
 
 #[test]
-fn every_baseline_trains_and_its_state_round_trips() {
+fn every_agent_trains_and_its_state_round_trips() {
     let data = circle_data();
-    let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0, maze: None };
-    for name in BASELINES {
+    // The circle spans 2 x 2 m; agents that size themselves by the maze (QPHIL's codebook) read this.
+    let maze = waymark_learn::MazeFacts { free_cells: 4, extent: [2.0, 2.0] };
+    let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0, maze: Some(maze) };
+    for name in registered() {
         let config = small_config(name);
         let mut agent = config.build(&ctx).unwrap();
+        agent.prepare(&data, Some(&data), 5, &|_| {}).unwrap();
         let sampler = GoalSampler::new(&data, config.sampler()).unwrap();
         let mut rng = rng_from_seed(1);
         let mut batch = GoalBatch::default();
@@ -121,11 +150,14 @@ fn every_baseline_trains_and_its_state_round_trips() {
         let state: HashMap<String, Tensor> = agent.state().unwrap().into_iter().collect();
         let mut other = config.build(&AgentContext { seed: 99, ..ctx.clone() }).unwrap();
         other.load_state(&state).unwrap();
-        let (obs, goals) = (&batch.observations[..8], &batch.actor_goals[..8]);
-        let a = agent.act(obs, goals, 4, 0.0, &mut rng).unwrap();
-        assert_eq!(a, other.act(obs, goals, 4, 0.0, &mut rng).unwrap(), "{name}");
+        let (obs, goals) = (Rows::new(&batch.observations[..8], 2).unwrap(), Rows::new(&batch.actor_goals[..8], 2).unwrap());
+        let a = agent.act(obs, goals, 0.0, &mut rng_from_seed(7)).unwrap();
+        assert_eq!(a, other.act(obs, goals, 0.0, &mut rng_from_seed(7)).unwrap(), "{name}");
         assert!(a.iter().all(|row| row.len() == 1 && row[0].abs() <= 1.0), "{name}: {a:?}");
-        assert_eq!(agent.value(obs, goals, 4).unwrap(), other.value(obs, goals, 4).unwrap(), "{name}");
+        let values = |agent: &dyn Agent| agent.recording().map(|hooks| hooks.values(obs, goals).unwrap());
+        assert_eq!(values(agent.as_ref()), values(other.as_ref()), "{name}");
+        // Observations and goals that do not pair up are an error, not a panic.
+        assert!(agent.act(obs, Rows::new(&batch.actor_goals[..6], 2).unwrap(), 0.0, &mut rng).is_err(), "{name}");
         // A truncated state is an error naming the missing tensor, not a panic.
         let mut partial = state.clone();
         let removed = partial.keys().next().unwrap().clone();
@@ -142,14 +174,16 @@ fn hiql_norep_subgoals_are_state_offsets() {
     let mut batch = GoalBatch::default();
     let config = small_config("hiql-norep");
     GoalSampler::new(&data, config.sampler()).unwrap().sample(4, &mut rng_from_seed(0), &mut batch);
-    let (obs, goals) = (&batch.observations, &batch.actor_goals);
-    let subgoals = config.build(&ctx).unwrap().subgoals(obs, goals, 4).unwrap().unwrap();
+    let (obs, goals) = (Rows::new(&batch.observations, 2).unwrap(), Rows::new(&batch.actor_goals, 2).unwrap());
+    let agent = config.build(&ctx).unwrap();
+    let subgoals = agent.recording().unwrap().subgoals(&[0, 1, 2, 3], obs, goals).unwrap().unwrap();
     assert_eq!(subgoals.len(), 4);
     // Untrained, the high policy's offsets start near 0 (mean head init 0.01): subgoal ~ state.
-    for (s, row) in subgoals.iter().zip(obs.chunks(2)) {
+    for (s, row) in subgoals.iter().zip(obs.iter()) {
         assert!((s[0] - row[0]).abs() < 0.1 && (s[1] - row[1]).abs() < 0.1, "{s:?} vs {row:?}");
     }
-    assert!(small_config("hgcbc").build(&ctx).unwrap().value(obs, goals, 4).unwrap().is_none());
+    let hgcbc = small_config("hgcbc").build(&ctx).unwrap();
+    assert!(hgcbc.recording().unwrap().values(obs, goals).unwrap().is_none());
 }
 
 #[test]
@@ -229,7 +263,9 @@ fn a_representation_subgoal_decodes_to_the_place_it_represents() {
     // Every drawable agent now returns subgoals, HIQL with its representation included.
     let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0, maze: None };
     let (obs, goals) = ([0.1f32, 0.2, 0.3, 0.4], [0.9f32, 0.9, -0.9, 0.9]);
-    assert_eq!(small_config("hiql").build(&ctx).unwrap().subgoals(&obs, &goals, 2).unwrap().unwrap().len(), 2);
+    let (obs, goals) = (Rows::new(&obs, 2).unwrap(), Rows::new(&goals, 2).unwrap());
+    let hiql = small_config("hiql").build(&ctx).unwrap();
+    assert_eq!(hiql.recording().unwrap().subgoals(&[0, 1], obs, goals).unwrap().unwrap().len(), 2);
 }
 
 /// The named configs carry their sources' settings (reference §2.1-2.2 for the HIQL repository,

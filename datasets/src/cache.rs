@@ -1,13 +1,14 @@
 //! The dataset cache: collected files live under one data directory, named by everything that
-//! determines their content, so `waymark collect` can reuse a finished file instead of
-//! collecting it again.
+//! determines their content, so a finished file is reused instead of collected again
+//! ([`collect_or_reuse`], the one policy `collect`, `train` and `bench` share).
 //!
 //! The directory is `$WAYMARK_DATA` if set, else `$XDG_DATA_HOME/waymark`, else
 //! `~/.local/share/waymark`.
 
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
-use crate::collect::CollectSettings;
+use crate::collect::{CollectSettings, collect};
 use crate::dataset::Metadata;
 use crate::error::DatasetError;
 use crate::npz;
@@ -46,4 +47,38 @@ pub fn is_reusable(path: &Path, env_id: &str, env: &waymark_envs::MazeEnvConfig,
     let matches =
         |p: &Path| npz::read_metadata(p).ok().flatten().is_some_and(|m: Metadata| m.env_id == env_id && &m.env == env && &m.collector == settings);
     matches(path) && matches(&npz::val_path(path))
+}
+
+/// What a fresh collection produced.
+#[derive(Clone, Debug)]
+pub struct CollectStats {
+    pub rows: usize,
+    pub transitions: usize,
+    pub seconds: f64,
+    /// Transitions of both files per second of collection.
+    pub steps_per_second: f64,
+}
+
+/// Collects `settings` for `env_id` into `path` (and its `-val` twin) unless a finished file
+/// with the same env, settings and collector is there already ([`is_reusable`]; `None` then),
+/// or `force`. `on_episode` is called after each collected episode, for progress.
+pub fn collect_or_reuse(
+    env_id: &str,
+    env: &waymark_envs::MazeEnvConfig,
+    settings: &CollectSettings,
+    path: &Path,
+    force: bool,
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<Option<CollectStats>, DatasetError> {
+    if !force && is_reusable(path, env_id, env, settings) {
+        return Ok(None);
+    }
+    let start = Instant::now();
+    let (train, val) = collect(env_id, env, settings, on_episode)?;
+    let seconds = start.elapsed().as_secs_f64();
+    // The validation twin first: a finished training file implies a finished pair.
+    npz::write_npz(&npz::val_path(path), &val)?;
+    npz::write_npz(path, &train)?;
+    let steps = (train.num_transitions() + val.num_transitions()) as f64;
+    Ok(Some(CollectStats { rows: train.rows(), transitions: train.num_transitions(), seconds, steps_per_second: steps / seconds }))
 }

@@ -88,9 +88,13 @@ pub struct CollectSettings {
     pub collector_version: u32,
 }
 
+/// Std of the Gaussian noise D4RL's generator adds to the expert's actions, before clipping.
+pub const D4RL_ACTION_NOISE: f64 = 0.2;
+
 impl CollectSettings {
+    /// D4RL's sizes: 1000 episodes of 1000 steps at [`D4RL_ACTION_NOISE`].
     pub fn d4rl(kind: DatasetKind, seed: u64) -> CollectSettings {
-        CollectSettings { kind, episodes: 1000, steps: 1000, noise: 0.2, seed, collector_version: COLLECTOR_VERSION }
+        CollectSettings { kind, episodes: 1000, steps: 1000, noise: D4RL_ACTION_NOISE, seed, collector_version: COLLECTOR_VERSION }
     }
 
     /// Episodes of the validation split: a tenth of the training episodes (OGBench), at least one.

@@ -130,6 +130,32 @@ impl<E: Env> VectorEnv<E> {
     }
 }
 
+impl<E: Env> VectorEnv<E> {
+    /// Steps only the sub-envs given an action (`Some`), each with its own; the others stay
+    /// as they are and get `None`. This is how evaluation runs a fixed number of episodes:
+    /// a sub-env whose episode ended waits, with autoreset [`AutoresetMode::Disabled`], until
+    /// [`VectorEnv::reset_one`] gives it the next episode or it has none left.
+    pub fn step_some(&mut self, actions: &[Option<Vec<f64>>]) -> Result<Vec<Option<Step>>, VectorError> {
+        if actions.len() != self.envs.len() || self.mode != AutoresetMode::Disabled {
+            return Err(VectorError {
+                index: actions.len().min(self.envs.len()),
+                source: EnvError::InvalidOption(format!(
+                    "step_some takes one optional action per sub-env ({} for {}) and autoreset disabled ({:?})",
+                    actions.len(),
+                    self.envs.len(),
+                    self.mode
+                )),
+            });
+        }
+        self.envs
+            .par_iter_mut()
+            .zip(actions.par_iter())
+            .enumerate()
+            .map(|(index, (env, action))| action.as_ref().map(|a| env.step(a)).transpose().map_err(|source| VectorError { index, source }))
+            .collect()
+    }
+}
+
 fn step_one<E: Env>(env: &mut E, pending: &mut bool, action: &[f64], mode: AutoresetMode) -> SlotResult {
     if *pending {
         *pending = false;
@@ -215,5 +241,22 @@ mod tests {
         assert!(venv.step(&zero).is_ok());
         // A wrong number of actions is an error, not a panic.
         assert!(venv.step(&zero[..1]).is_err());
+    }
+
+    #[test]
+    fn step_some_steps_only_the_envs_given_an_action() {
+        let mut venv = VectorEnv::new(point_envs(3, 50), AutoresetMode::Disabled);
+        let resets = venv.reset(Some(4), &[]).unwrap();
+        let steps = venv.step_some(&[Some(vec![0.5, 0.0]), None, Some(vec![0.0, -0.5])]).unwrap();
+        assert!(steps[0].is_some() && steps[1].is_none() && steps[2].is_some());
+        let mut single = point_envs(1, 50).pop().unwrap();
+        single.reset(Some(derive_seed(4, 2)), &ResetOptions::default()).unwrap();
+        assert_eq!(steps[2].as_ref().unwrap().obs, single.step(&[0.0, -0.5]).unwrap().obs);
+        // The idle env did not move: its next step starts from the reset state.
+        let idle = venv.step_some(&[None, Some(vec![0.0, 0.0]), None]).unwrap();
+        assert_eq!(idle[1].as_ref().unwrap().info.elapsed_steps, 1);
+        assert_ne!(resets[1].0, vec![0.0; resets[1].0.len()]);
+        assert!(venv.step_some(&[None]).is_err());
+        assert!(VectorEnv::new(point_envs(1, 5), AutoresetMode::NextStep).step_some(&[None]).is_err());
     }
 }

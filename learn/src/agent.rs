@@ -70,17 +70,11 @@ impl GoalInput {
         }
     }
 
-    /// The part of `rows` row-major goals the network reads.
-    pub fn select<'a>(self, goals: &'a [f32], rows: usize) -> std::borrow::Cow<'a, [f32]> {
+    /// The part of each goal row the network reads, [`GoalInput::width`] values per row.
+    pub fn select<'a>(self, goals: Rows<'a>) -> std::borrow::Cow<'a, [f32]> {
         match self {
-            GoalInput::Observation => goals.into(),
-            GoalInput::Position => {
-                let width = goals.len().checked_div(rows).unwrap_or(0);
-                if width == 0 {
-                    return goals.into();
-                }
-                xy_of(goals, width).into()
-            }
+            GoalInput::Observation => goals.values().into(),
+            GoalInput::Position => xy_of(goals.values(), goals.width()).into(),
         }
     }
 }
@@ -191,7 +185,67 @@ pub fn config_with_overrides(config: &dyn AgentConfig, overrides: &[String]) -> 
 /// The landmark of each drawn position, and every landmark's decoded xy.
 pub type LandmarkMap = (Vec<u32>, Vec<[f32; 2]>);
 
-/// A learner.
+/// Row-major rows of one width: a batch of observations or goals. Built checked, so every
+/// consumer can rely on at least one row and a whole number of them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rows<'a> {
+    values: &'a [f32],
+    width: usize,
+}
+
+impl<'a> Rows<'a> {
+    /// `values` as rows of `width`; an error unless they are one or more whole rows.
+    pub fn new(values: &'a [f32], width: usize) -> Result<Rows<'a>, AgentError> {
+        if width == 0 || values.is_empty() || !values.len().is_multiple_of(width) {
+            return Err(AgentError::Invalid(format!("{} values are not one or more rows of {width}", values.len())));
+        }
+        Ok(Rows { values, width })
+    }
+
+    /// `values` split into `count` rows; an error unless that is possible.
+    pub fn split(values: &'a [f32], count: usize) -> Result<Rows<'a>, AgentError> {
+        if count == 0 || !values.len().is_multiple_of(count) {
+            return Err(AgentError::Invalid(format!("cannot split {} values into {count} rows", values.len())));
+        }
+        Rows::new(values, values.len() / count)
+    }
+
+    pub fn count(&self) -> usize {
+        self.values.len() / self.width
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// All rows, row-major.
+    pub fn values(&self) -> &'a [f32] {
+        self.values
+    }
+
+    pub fn row(&self, i: usize) -> &'a [f32] {
+        &self.values[i * self.width..(i + 1) * self.width]
+    }
+
+    pub fn iter(&self) -> std::slice::Chunks<'a, f32> {
+        self.values.chunks(self.width)
+    }
+
+    /// The rows as a `(count, width)` tensor.
+    pub fn tensor(&self) -> Result<Tensor, AgentError> {
+        Ok(crate::nn::tensor(self.values.to_vec(), (self.count(), self.width))?)
+    }
+
+    /// An error unless `other` has as many rows (observations and their goals).
+    pub fn check_pairs(&self, other: &Rows) -> Result<usize, AgentError> {
+        if self.count() != other.count() {
+            return Err(AgentError::Invalid(format!("{} observations but {} goals", self.count(), other.count())));
+        }
+        Ok(self.count())
+    }
+}
+
+/// A learner: what training and evaluation need of it.
 pub trait Agent: Send {
     /// Fits what needs the whole training dataset before the batch updates (QPHIL's tokenizer
     /// and planner) and returns metric rows `(stage, metrics)` for the log. `validation` is the
@@ -212,73 +266,68 @@ pub trait Agent: Send {
     fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError>;
     /// The training losses on `batch` without changing the agent (validation).
     fn validate(&self, batch: &GoalBatch) -> Result<Metrics, AgentError>;
-    /// Actions for `rows` observations and goals (row-major, `obs_dim` / `goal_dim` wide);
-    /// temperature 0 acts deterministically (the evaluation protocol), noise comes from `rng`.
-    fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError>;
-    /// The action for one observation and goal.
-    fn act_one(&self, observation: &[f32], goal: &[f32], temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<f32>, AgentError> {
-        let mut rows = self.act(observation, goal, 1, temperature, rng)?;
-        rows.pop().ok_or_else(|| AgentError::Invalid("the agent returned no action".into()))
-    }
-    /// The agent's value estimate `V(s, g)` per row, for visual debugging; `None` for agents
-    /// without a value function.
-    fn value(&self, _observations: &[f32], _goals: &[f32], _rows: usize) -> Result<Option<Vec<f32>>, AgentError> {
-        Ok(None)
-    }
-    /// The subgoal state (full observation) the agent heads for at each row, for drawing;
-    /// `None` for flat agents. Subgoals that are not states (HIQL's representation) come back
-    /// as the nearby state that represents them best.
-    fn subgoals(&self, _observations: &[f32], _goals: &[f32], _rows: usize) -> Result<Option<Vec<Vec<f32>>>, AgentError> {
-        Ok(None)
-    }
+    /// One action per observation and goal row; temperature 0 acts deterministically (the
+    /// evaluation protocol), noise comes from `rng`.
+    fn act(&self, observations: Rows, goals: Rows, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError>;
     /// A new evaluation episode begins in `slot` (agents with per-episode state forget the
     /// slot's last episode).
-    fn start_episode(&self, _slot: usize) {}
+    fn start_episode(&mut self, _slot: usize) {}
     /// Actions for the episodes running in `slots`, one row each. Agents that keep a plan per
     /// episode (QPHIL) override this; the others act as [`Agent::act`].
     fn act_episodes(
-        &self,
-        slots: &[usize],
-        observations: &[f32],
-        goals: &[f32],
+        &mut self,
+        _slots: &[usize],
+        observations: Rows,
+        goals: Rows,
         temperature: f64,
         rng: &mut WaymarkRng,
     ) -> Result<Vec<Vec<f32>>, AgentError> {
-        self.act(observations, goals, slots.len(), temperature, rng)
-    }
-    /// The xy each episode in `slots` heads for now (HIQL's subgoal, QPHIL's landmark), for
-    /// drawing; `None` for flat agents.
-    fn episode_subgoals(&self, slots: &[usize], observations: &[f32], goals: &[f32]) -> Result<Option<Vec<[f32; 2]>>, AgentError> {
-        Ok(self.subgoals(observations, goals, slots.len())?.map(|rows| rows.iter().map(|g| [g[0], g[1]]).collect()))
-    }
-    /// What happened so far in the episode of `slot` (plans, landmarks reached), for recordings.
-    fn episode_events(&self, _slot: usize) -> Vec<AgentEvent> {
-        Vec::new()
-    }
-    /// For drawing landmark maps: the landmark of each world xy in `xy` (pairs) and the decoded
-    /// position of every landmark; `None` for agents without landmarks.
-    fn landmark_map(&self, _xy: &[f32]) -> Result<Option<LandmarkMap>, AgentError> {
-        Ok(None)
+        self.act(observations, goals, temperature, rng)
     }
     /// Every tensor needed to continue training exactly: parameters, targets, optimiser state.
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError>;
     /// Restores [`Agent::state`] output.
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError>;
+    /// What the agent can show in recordings beyond its actions; `None` for agents with
+    /// nothing more (GCBC).
+    fn recording(&self) -> Option<&dyn RecordingHooks> {
+        None
+    }
 }
 
-/// Rows `[a_i, b_i]` from two row-major matrices with `rows` rows: the `concat[s, g]` input of
-/// goal-conditioned networks.
-pub fn concat_rows(a: &[f32], b: &[f32], rows: usize) -> Result<Tensor, AgentError> {
-    if rows == 0 || !a.len().is_multiple_of(rows) || !b.len().is_multiple_of(rows) {
-        return Err(AgentError::Invalid(format!("cannot split {} and {} values into {rows} rows", a.len(), b.len())));
+/// What recordings and evaluation reports draw of an agent beyond its actions. Every method
+/// has a default meaning "the agent has none", so an agent implements what it has.
+pub trait RecordingHooks {
+    /// The value estimate `V(s, g)` per row.
+    fn values(&self, _observations: Rows, _goals: Rows) -> Result<Option<Vec<f32>>, AgentError> {
+        Ok(None)
     }
-    let (da, db) = (a.len() / rows, b.len() / rows);
-    let mut out = Vec::with_capacity(a.len() + b.len());
-    for (ra, rb) in a.chunks(da).zip(b.chunks(db)) {
+    /// What each episode in `slots` heads for now, at least its world xy (the first two
+    /// values): HIQL's subgoal as a full state (a representation comes back as the nearby
+    /// state that represents it best), QPHIL's landmark.
+    fn subgoals(&self, _slots: &[usize], _observations: Rows, _goals: Rows) -> Result<Option<Vec<Vec<f32>>>, AgentError> {
+        Ok(None)
+    }
+    /// What happened so far in the episode of `slot` (plans, landmarks reached).
+    fn events(&self, _slot: usize) -> Vec<AgentEvent> {
+        Vec::new()
+    }
+    /// For drawing landmark maps: the landmark of each world xy in `xy` (pairs) and the decoded
+    /// position of every landmark.
+    fn landmark_map(&self, _xy: &[f32]) -> Result<Option<LandmarkMap>, AgentError> {
+        Ok(None)
+    }
+}
+
+/// Rows `[a_i, b_i]`: the `concat[s, g]` input of goal-conditioned networks.
+pub fn concat_rows(a: Rows, b: Rows) -> Result<Tensor, AgentError> {
+    let rows = a.check_pairs(&b)?;
+    let mut out = Vec::with_capacity(a.values().len() + b.values().len());
+    for (ra, rb) in a.iter().zip(b.iter()) {
         out.extend_from_slice(ra);
         out.extend_from_slice(rb);
     }
-    Ok(crate::nn::tensor(out, (rows, da + db))?)
+    Ok(crate::nn::tensor(out, (rows, a.width() + b.width()))?)
 }
 
 /// One gradient step: backpropagates `loss`, applies `optimizer`, and returns each parameter
@@ -346,10 +395,7 @@ impl BatchTensors {
 
 /// A row-major batch field as a `(rows, len / rows)` tensor.
 pub fn rows_tensor(values: &[f32], rows: usize) -> Result<Tensor, AgentError> {
-    if rows == 0 || !values.len().is_multiple_of(rows) {
-        return Err(AgentError::Invalid(format!("cannot split {} values into {rows} rows", values.len())));
-    }
-    Ok(crate::nn::tensor(values.to_vec(), (rows, values.len() / rows))?)
+    Rows::split(values, rows)?.tensor()
 }
 
 /// The mean of a tensor as an `f64`, for metrics.
@@ -379,10 +425,25 @@ mod tests {
     use super::*;
 
     #[test]
+    fn rows_are_one_or_more_whole_rows() {
+        let values = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let rows = Rows::new(&values, 2).unwrap();
+        assert_eq!((rows.count(), rows.row(2)), (3, &[5.0, 6.0][..]));
+        assert_eq!(Rows::split(&values, 2).unwrap().width(), 3);
+        for bad in [Rows::new(&values, 4), Rows::new(&values, 0), Rows::new(&[], 3), Rows::split(&values, 0), Rows::split(&values, 4)] {
+            assert!(matches!(bad, Err(AgentError::Invalid(_))), "{bad:?}");
+        }
+        let goals = Rows::new(&values[..4], 2).unwrap();
+        assert!(rows.check_pairs(&goals).unwrap_err().to_string().contains("3 observations but 2 goals"));
+        assert!(concat_rows(rows, goals).is_err());
+    }
+
+    #[test]
     fn goal_input_keeps_whole_goals_or_their_xy() {
         let goals = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
-        assert_eq!(GoalInput::Observation.select(&goals, 2).as_ref(), &goals);
-        assert_eq!(GoalInput::Position.select(&goals, 2).as_ref(), &[1.0, 2.0, 4.0, 5.0]);
+        let rows = Rows::new(&goals, 3).unwrap();
+        assert_eq!(GoalInput::Observation.select(rows).as_ref(), &goals);
+        assert_eq!(GoalInput::Position.select(rows).as_ref(), &[1.0, 2.0, 4.0, 5.0]);
         assert_eq!((GoalInput::Observation.width(29), GoalInput::Position.width(29)), (29, 2));
     }
 }

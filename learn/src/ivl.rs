@@ -9,7 +9,7 @@
 use candle_core::{Tensor, Var};
 use waymark_base::rng::WaymarkRng;
 
-use crate::agent::{AgentError, Metrics, concat_rows, rows_tensor, scalar_mean};
+use crate::agent::{AgentError, Metrics, Rows, concat_rows, scalar_mean};
 use crate::nn::goal_value::{IvlBatch, ivl_value_loss};
 use crate::nn::losses::awr_loss;
 use crate::nn::{GaussianPolicy, GaussianPolicyConfig, GoalValue, GoalValueConfig};
@@ -88,13 +88,14 @@ impl IvlLearner {
         Ok(((value.loss + actor_loss)?, metrics))
     }
 
-    pub fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
-        Ok(self.actor.act(&concat_rows(observations, goals, rows)?, temperature, rng)?)
+    pub fn act(&self, observations: Rows, goals: Rows, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        Ok(self.actor.act(&concat_rows(observations, goals)?, temperature, rng)?)
     }
 
     /// Mean `V(s, g)` per row.
-    pub fn values(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Vec<f32>, AgentError> {
-        let v = self.value.mean_value_detached(&rows_tensor(observations, rows)?, &rows_tensor(goals, rows)?)?;
+    pub fn values(&self, observations: Rows, goals: Rows) -> Result<Vec<f32>, AgentError> {
+        observations.check_pairs(&goals)?;
+        let v = self.value.mean_value_detached(&observations.tensor()?, &goals.tensor()?)?;
         Ok(v.to_vec1::<f32>()?)
     }
 }

@@ -14,6 +14,6 @@ pub mod nn;
 pub mod preset;
 pub mod sampler;
 
-pub use agent::{Agent, AgentConfig, AgentContext, AgentError, AgentEvent, GoalInput, MazeFacts, Metrics};
+pub use agent::{Agent, AgentConfig, AgentContext, AgentError, AgentEvent, GoalInput, MazeFacts, Metrics, RecordingHooks, Rows};
 pub use preset::Preset;
 pub use sampler::{GoalBatch, GoalSampler, GoalSamplerConfig};

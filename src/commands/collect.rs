@@ -1,18 +1,17 @@
 //! `waymark collect <id> --kind play|diverse`: D4RL-style datasets from the scripted oracle,
 //! collected on all cores, cached and written atomically.
 
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
-use waymark_datasets::cache::{cached_path, data_dir, is_reusable};
-use waymark_datasets::collect::{COLLECTOR_VERSION, CollectSettings, DatasetKind, collect};
-use waymark_datasets::npz::{val_path, write_npz};
-use waymark_registry::{EnvSpec, Registry};
+use waymark_datasets::cache::{cached_path, collect_or_reuse, data_dir};
+use waymark_datasets::collect::{COLLECTOR_VERSION, CollectSettings, D4RL_ACTION_NOISE, DatasetKind};
+use waymark_datasets::npz::val_path;
+use waymark_registry::Registry;
 
 /// The dataset kinds, as the CLI spells them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -47,7 +46,7 @@ pub struct CollectArgs {
     #[arg(long, default_value_t = 1000)]
     pub steps: usize,
     /// Std of the Gaussian action noise, added before clipping (D4RL: 0.2).
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = D4RL_ACTION_NOISE)]
     pub noise: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -114,7 +113,14 @@ pub fn run(args: CollectArgs, registry: &Registry) -> Result<()> {
         steps_per_second: None,
         threads,
     };
-    if let Some(stats) = collect_or_reuse(&spec, &args.id, &settings, &path, args.force, args.json)? {
+    let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new((settings.episodes + settings.val_episodes()) as u64) };
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes, {elapsed} (eta {eta})").expect("a valid template").progress_chars("=> "),
+    );
+    bar.set_message(format!("collecting {} {}", args.id, kind.name()));
+    let collected = collect_or_reuse(&args.id, &spec.config, &settings, &path, args.force, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    if let Some(stats) = collected {
         report.rows = Some(stats.rows);
         report.transitions = Some(stats.transitions);
         report.seconds = Some(stats.seconds);
@@ -138,35 +144,4 @@ pub fn run(args: CollectArgs, registry: &Registry) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// What a fresh collection produced.
-pub struct CollectStats {
-    pub rows: usize,
-    pub transitions: usize,
-    pub seconds: f64,
-    pub steps_per_second: f64,
-}
-
-/// Collects `settings` for `id` into `path` (and its `-val` twin) unless a finished file with
-/// the same env, settings and collector is there already (`None` then), or `force`.
-pub fn collect_or_reuse(spec: &EnvSpec, id: &str, settings: &CollectSettings, path: &Path, force: bool, quiet: bool) -> Result<Option<CollectStats>> {
-    if !force && is_reusable(path, id, &spec.config, settings) {
-        return Ok(None);
-    }
-    let total = settings.episodes + settings.val_episodes();
-    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(total as u64) };
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes, {elapsed} (eta {eta})").expect("a valid template").progress_chars("=> "),
-    );
-    bar.set_message(format!("collecting {id} {}", settings.kind.name()));
-    let start = Instant::now();
-    let (train, val) = collect(id, &spec.config, settings, &|| bar.inc(1))?;
-    let seconds = start.elapsed().as_secs_f64();
-    bar.finish_and_clear();
-    // The validation twin first: a finished training file implies a finished pair.
-    write_npz(&val_path(path), &val)?;
-    write_npz(path, &train)?;
-    let steps = (train.num_transitions() + val.num_transitions()) as f64;
-    Ok(Some(CollectStats { rows: train.rows(), transitions: train.num_transitions(), seconds, steps_per_second: steps / seconds }))
 }

@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use waymark::record::{EpisodeTrace, Recorder, task_counts};
 use waymark_base::rng::{derive_seed, rng_from_seed};
+use waymark_datasets::collect::D4RL_ACTION_NOISE;
 use waymark_envs::oracle::{GaitParams, OracleNavigator};
 use waymark_envs::{Env, MazeEnv, ResetOptions};
 use waymark_registry::{EnvSpec, Registry};
@@ -33,7 +34,7 @@ pub struct RolloutArgs {
     #[arg(long, default_value_t = 100)]
     pub episodes: usize,
     /// Std of the Gaussian noise added to the oracle's actions before clipping (D4RL: 0.2).
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = D4RL_ACTION_NOISE)]
     pub noise: f64,
     /// The oracle's ant gait: the default parameters (what dataset collection uses), or
     /// parameters drawn per episode from `GaitParams::randomized` (how robust the gait is).

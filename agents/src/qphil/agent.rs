@@ -19,7 +19,6 @@
 //! the paper; the evaluation's temperature 0 applies to the low-level policies.
 
 use std::collections::{BTreeMap, HashMap};
-use std::sync::Mutex;
 
 use candle_core::{Tensor, Var};
 use rand::seq::SliceRandom;
@@ -36,7 +35,7 @@ use waymark_learn::ivl::{IvlInputs, IvlLearner, IvlSettings};
 use waymark_learn::nn::checkpoint::{counter_from, counter_tensor};
 use waymark_learn::nn::goal_value::IvlBatch;
 use waymark_learn::nn::{Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig, tensor};
-use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset};
+use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset, RecordingHooks, Rows};
 
 /// `pi_landmark` and its value (paper's "Low subgoal policy" table).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -153,7 +152,7 @@ inventory::submit! {
     NamedConfig {
         name: "qphil-replan",
         summary: "QPHIL with the appendix's closed loop: best of 8 plans, a new plan on entering an unplanned landmark",
-        make: || Box::new(QphilConfig::named("qphil-replan", |c| c.inference = InferenceConfig { replan: super::inference::Replan::OnUnplannedLandmark, plan_samples: 8 })),
+        make: || Box::new(QphilConfig::named("qphil-replan", |c| c.inference = InferenceConfig { replan: super::inference::Replan::OnUnplannedLandmark, plan_samples: 8, ..InferenceConfig::default() })),
     }
 }
 inventory::submit! {
@@ -204,7 +203,7 @@ pub struct Qphil {
     updates: u64,
     seed: u64,
     /// Per evaluation slot; ordered, so plans draw from the RNG in slot order.
-    episodes: Mutex<BTreeMap<usize, PlanFollower>>,
+    episodes: BTreeMap<usize, PlanFollower>,
 }
 
 /// A uniform number in [0, 1) from a counter (splitmix64), so the relabelling coins need no
@@ -285,7 +284,7 @@ impl Qphil {
             validation_rows: None,
             updates: 0,
             seed: ctx.seed,
-            episodes: Mutex::new(BTreeMap::new()),
+            episodes: BTreeMap::new(),
         })
     }
 
@@ -443,7 +442,7 @@ impl Qphil {
         let mut plans = self.planner.plan(&goals, &histories, self.config.planner.temperature, rng)?.into_iter();
         for f in followers.iter_mut() {
             let samples: Vec<Vec<Token>> = plans.by_ref().take(n).collect();
-            f.set_plan(best_plan(samples, f.goal()));
+            f.set_plan(best_plan(samples, f.goal(), self.config.inference.fallback, &self.landmark_xy));
         }
         Ok(())
     }
@@ -453,18 +452,17 @@ impl Qphil {
     fn act_under(
         &self,
         controls: &[Control],
-        observations: &[f32],
-        goals: &[f32],
+        observations: Rows,
+        goals: Rows,
         temperature: f64,
         rng: &mut WaymarkRng,
     ) -> Result<Vec<Vec<f32>>, AgentError> {
-        let rows = controls.len();
-        let (obs_dim, goal_dim) = (observations.len() / rows, goals.len() / rows);
+        let rows = observations.check_pairs(&goals)?;
         let mut out: Vec<Option<Vec<f32>>> = vec![None; rows];
         let (mut lm_rows, mut lm_obs, mut lm_goals) = (Vec::new(), Vec::new(), Vec::new());
         let (mut g_rows, mut g_obs, mut g_goals) = (Vec::new(), Vec::new(), Vec::new());
         for (i, control) in controls.iter().enumerate() {
-            let obs = &observations[i * obs_dim..(i + 1) * obs_dim];
+            let obs = observations.row(i);
             match control {
                 Control::Landmark(t) => {
                     lm_rows.push(i);
@@ -474,17 +472,21 @@ impl Qphil {
                 Control::Goal => {
                     g_rows.push(i);
                     g_obs.extend_from_slice(obs);
-                    g_goals.extend_from_slice(&goals[i * goal_dim..(i + 1) * goal_dim]);
+                    g_goals.extend_from_slice(goals.row(i));
                 }
             }
         }
         if !lm_rows.is_empty() {
-            for (i, a) in lm_rows.iter().zip(self.landmark.act(&lm_obs, &lm_goals, lm_rows.len(), temperature, rng)?) {
+            for (i, a) in
+                lm_rows.iter().zip(self.landmark.act(Rows::new(&lm_obs, observations.width())?, Rows::new(&lm_goals, 2)?, temperature, rng)?)
+            {
                 out[*i] = Some(a);
             }
         }
         if !g_rows.is_empty() {
-            for (i, a) in g_rows.iter().zip(self.goal.act(&g_obs, &g_goals, g_rows.len(), temperature, rng)?) {
+            for (i, a) in
+                g_rows.iter().zip(self.goal.act(Rows::new(&g_obs, observations.width())?, Rows::new(&g_goals, goals.width())?, temperature, rng)?)
+            {
                 out[*i] = Some(a);
             }
         }
@@ -581,9 +583,10 @@ impl Agent for Qphil {
 
     /// Without episode state: plan from each row's own landmark and act toward the plan's
     /// first landmark (or the goal).
-    fn act(&self, observations: &[f32], goals: &[f32], rows: usize, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
-        let starts = self.landmarks_of(observations, observations.len() / rows)?;
-        let ends = self.landmarks_of(goals, goals.len() / rows)?;
+    fn act(&self, observations: Rows, goals: Rows, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
+        observations.check_pairs(&goals)?;
+        let starts = self.landmarks_of(observations.values(), observations.width())?;
+        let ends = self.landmarks_of(goals.values(), goals.width())?;
         let mut followers: Vec<PlanFollower> =
             starts.iter().zip(&ends).map(|(&s, &g)| PlanFollower::new(s, g, self.config.inference.replan)).collect();
         self.plan_for(&mut followers.iter_mut().collect::<Vec<_>>(), rng)?;
@@ -591,68 +594,44 @@ impl Agent for Qphil {
         self.act_under(&controls, observations, goals, temperature, rng)
     }
 
-    fn start_episode(&self, slot: usize) {
-        self.episodes.lock().expect("episode lock").remove(&slot);
+    fn start_episode(&mut self, slot: usize) {
+        self.episodes.remove(&slot);
     }
 
     fn act_episodes(
-        &self,
+        &mut self,
         slots: &[usize],
-        observations: &[f32],
-        goals: &[f32],
+        observations: Rows,
+        goals: Rows,
         temperature: f64,
         rng: &mut WaymarkRng,
     ) -> Result<Vec<Vec<f32>>, AgentError> {
-        let rows = slots.len();
-        let current = self.landmarks_of(observations, observations.len() / rows)?;
-        let mut episodes = self.episodes.lock().expect("episode lock");
-        let goal_dim = goals.len() / rows;
+        if observations.check_pairs(&goals)? != slots.len() {
+            return Err(AgentError::Invalid(format!("{} episodes but {} observations", slots.len(), observations.count())));
+        }
+        let current = self.landmarks_of(observations.values(), observations.width())?;
         for (k, &slot) in slots.iter().enumerate() {
-            match episodes.entry(slot) {
+            match self.episodes.entry(slot) {
                 std::collections::btree_map::Entry::Occupied(mut follower) => follower.get_mut().observe(current[k]),
                 std::collections::btree_map::Entry::Vacant(entry) => {
-                    let goal = self.landmarks_of(&goals[k * goal_dim..(k + 1) * goal_dim], goal_dim)?[0];
+                    let goal = self.tokenizer.tokens(&xy_of(goals.row(k), goals.width()))?[0];
                     entry.insert(PlanFollower::new(current[k], goal, self.config.inference.replan));
                 }
             }
         }
+        // Plans draw from `rng` in slot order (the map is ordered), whatever order `slots` has.
+        let mut episodes = std::mem::take(&mut self.episodes);
         let mut waiting: Vec<&mut PlanFollower> =
             episodes.iter_mut().filter(|(slot, f)| slots.contains(slot) && f.needs_plan()).map(|(_, f)| f).collect();
-        self.plan_for(&mut waiting, rng)?;
-        let controls: Vec<Control> = slots.iter().map(|s| episodes[s].control()).collect();
-        drop(episodes);
+        let planned = self.plan_for(&mut waiting, rng);
+        self.episodes = episodes;
+        planned?;
+        let controls: Vec<Control> = slots.iter().map(|s| self.episodes[s].control()).collect();
         self.act_under(&controls, observations, goals, temperature, rng)
     }
 
-    fn episode_subgoals(&self, slots: &[usize], _observations: &[f32], goals: &[f32]) -> Result<Option<Vec<[f32; 2]>>, AgentError> {
-        let episodes = self.episodes.lock().expect("episode lock");
-        let width = goals.len() / slots.len().max(1);
-        Ok(Some(
-            slots
-                .iter()
-                .enumerate()
-                .map(|(k, slot)| match episodes.get(slot).map(PlanFollower::control) {
-                    Some(Control::Landmark(t)) => self.landmark_xy[t as usize],
-                    _ => [goals[k * width], goals[k * width + 1]],
-                })
-                .collect(),
-        ))
-    }
-
-    fn episode_events(&self, slot: usize) -> Vec<AgentEvent> {
-        let episodes = self.episodes.lock().expect("episode lock");
-        let Some(follower) = episodes.get(&slot) else {
-            return Vec::new();
-        };
-        recorded_events(follower.events(), follower.goal(), &self.landmark_xy)
-    }
-
-    fn landmark_map(&self, xy: &[f32]) -> Result<Option<LandmarkMap>, AgentError> {
-        Ok(Some((self.tokenizer.tokens(xy)?, self.landmark_xy.clone())))
-    }
-
-    fn value(&self, observations: &[f32], goals: &[f32], rows: usize) -> Result<Option<Vec<f32>>, AgentError> {
-        Ok(Some(self.goal.values(observations, goals, rows)?))
+    fn recording(&self) -> Option<&dyn RecordingHooks> {
+        Some(self)
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
@@ -668,6 +647,11 @@ impl Agent for Qphil {
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
         load_groups(&self.checkpoint_groups(), tensors)?;
         self.optimizer.load_state(tensors)?;
+        // A missing part is named by its key in the checkpoint, prefix included.
+        let parts = [("qphil.tokenizer", self.tokenizer.state()?), ("qphil.planner", self.planner.state()?)];
+        if let Some((key, _)) = parts.into_iter().flat_map(|(prefix, part)| prefixed(prefix, part)).find(|(key, _)| !tensors.contains_key(key)) {
+            return Err(AgentError::Invalid(format!("checkpoint has no tensor {key}")));
+        }
         self.tokenizer.load_state(&unprefixed("qphil.tokenizer", tensors))?;
         self.planner.load_state(&unprefixed("qphil.planner", tensors))?;
         let get = |k: &str| tensors.get(k).ok_or_else(|| AgentError::Invalid(format!("checkpoint has no tensor {k}")));
@@ -675,6 +659,38 @@ impl Agent for Qphil {
         self.prepared = get("qphil.prepared")?.flatten_all()?.to_vec1::<f32>()?.first() == Some(&1.0);
         self.landmark_xy = self.tokenizer.landmark_positions()?;
         Ok(())
+    }
+}
+
+impl RecordingHooks for Qphil {
+    /// `pi_goal`'s value: the one that reads the goal itself.
+    fn values(&self, observations: Rows, goals: Rows) -> Result<Option<Vec<f32>>, AgentError> {
+        Ok(Some(self.goal.values(observations, goals)?))
+    }
+
+    /// The landmark each episode's plan heads for, or the goal once `pi_goal` acts.
+    fn subgoals(&self, slots: &[usize], _observations: Rows, goals: Rows) -> Result<Option<Vec<Vec<f32>>>, AgentError> {
+        Ok(Some(
+            slots
+                .iter()
+                .enumerate()
+                .map(|(k, slot)| match self.episodes.get(slot).map(PlanFollower::control) {
+                    Some(Control::Landmark(t)) => self.landmark_xy[t as usize].to_vec(),
+                    _ => goals.row(k)[..2].to_vec(),
+                })
+                .collect(),
+        ))
+    }
+
+    fn events(&self, slot: usize) -> Vec<AgentEvent> {
+        let Some(follower) = self.episodes.get(&slot) else {
+            return Vec::new();
+        };
+        recorded_events(follower.events(), follower.goal(), &self.landmark_xy)
+    }
+
+    fn landmark_map(&self, xy: &[f32]) -> Result<Option<LandmarkMap>, AgentError> {
+        Ok(Some((self.tokenizer.tokens(xy)?, self.landmark_xy.clone())))
     }
 }
 

@@ -9,6 +9,9 @@
 //! - [`Replan::OnUnplannedLandmark`] (appendix "replanning"): entering a landmark that is
 //!   neither the current one nor the planned next one appends it to the history and requests a
 //!   new plan from there.
+//! - [`Replan::Resync`]: entering such a landmark that lies on the route (visited or still
+//!   planned) makes its successor on the route the target, so `pi_landmark` is asked only for
+//!   pairs it was trained on (its own landmark and the next one); off the route, plan again.
 
 use serde::{Deserialize, Serialize};
 
@@ -22,21 +25,42 @@ pub enum Replan {
     Never,
     /// Plan again whenever the agent enters a landmark the plan did not lead to.
     OnUnplannedLandmark,
+    /// On entering a landmark the plan did not lead to: if it is on the route (the history
+    /// and the remaining plan), resume the route from it, heading for its successor; if not,
+    /// plan again from it. Open loop keeps heading for a landmark that is, after a drift, no
+    /// longer next to the agent's: a (state, target) pair `pi_landmark` never trained on.
+    Resync,
+}
+
+/// Which plan to follow when none of the sampled plans ends at the goal's landmark.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Fallback {
+    /// The shortest (the first rule, which on a long maze picks the plan that gives up
+    /// soonest).
+    #[default]
+    Shortest,
+    /// The one whose last landmark is nearest the goal's landmark (decoded positions).
+    NearestGoal,
 }
 
 /// Inference settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InferenceConfig {
+    /// What entering a landmark off the plan does.
     pub replan: Replan,
     /// Plans sampled per planning event; the shortest one that ends at the goal's landmark is
-    /// followed (the shortest of all when none does). 1 is Algorithm 1.
+    /// followed ([`InferenceConfig::fallback`] when none does). 1 is Algorithm 1.
     pub plan_samples: usize,
+    /// The plan to follow when no sample ends at the goal's landmark (runs written before
+    /// this setting existed read `shortest`).
+    pub fallback: Fallback,
 }
 
 impl Default for InferenceConfig {
     fn default() -> InferenceConfig {
-        InferenceConfig { replan: Replan::Never, plan_samples: 1 }
+        InferenceConfig { replan: Replan::Never, plan_samples: 1, fallback: Fallback::Shortest }
     }
 }
 
@@ -117,7 +141,12 @@ impl PlanFollower {
                 self.plan.pop_front();
             } else if self.history.last() != Some(&landmark) {
                 self.events.push(PlanEvent::LeftPlan { step: self.step, landmark });
-                if self.replan == Replan::OnUnplannedLandmark {
+                let replan = match self.replan {
+                    Replan::Never => false,
+                    Replan::OnUnplannedLandmark => true,
+                    Replan::Resync => !self.resync(landmark),
+                };
+                if replan {
                     self.history.push(landmark);
                     self.plan.clear();
                     self.needs_plan = true;
@@ -126,6 +155,18 @@ impl PlanFollower {
         }
         self.step += 1;
         self.pop_reached();
+    }
+
+    /// Resumes the route (history, then plan) from its last visit of `landmark`, which becomes
+    /// the history's end, the rest the plan; `false` when the route does not pass it.
+    fn resync(&mut self, landmark: Token) -> bool {
+        let route: Vec<Token> = self.history.iter().chain(self.plan.iter()).copied().collect();
+        let Some(at) = route.iter().rposition(|&t| t == landmark) else {
+            return false;
+        };
+        self.history = route[..=at].to_vec();
+        self.plan = route[at + 1..].iter().copied().collect();
+        true
     }
 
     /// Leading plan entries equal to the current landmark are already reached; an empty plan
@@ -154,11 +195,22 @@ impl PlanFollower {
     }
 }
 
-/// Of several sampled plans, the shortest that ends at `goal` (the shortest of all when none
-/// does).
-pub fn best_plan(plans: Vec<Vec<Token>>, goal: Token) -> Vec<Token> {
-    let reaching = plans.iter().filter(|p| p.last() == Some(&goal)).min_by_key(|p| p.len()).cloned();
-    reaching.or_else(|| plans.into_iter().min_by_key(Vec::len)).unwrap_or_default()
+/// Of several sampled plans, the shortest that ends at `goal`; when none does, the one
+/// `fallback` picks (`landmark_xy`: each landmark's decoded position).
+pub fn best_plan(plans: Vec<Vec<Token>>, goal: Token, fallback: Fallback, landmark_xy: &[[f32; 2]]) -> Vec<Token> {
+    if let Some(reaching) = plans.iter().filter(|p| p.last() == Some(&goal)).min_by_key(|p| p.len()) {
+        return reaching.clone();
+    }
+    match fallback {
+        Fallback::Shortest => plans.into_iter().min_by_key(Vec::len).unwrap_or_default(),
+        Fallback::NearestGoal => {
+            let at = |t: Token| landmark_xy.get(t as usize).copied().unwrap_or([f32::INFINITY; 2]);
+            let [gx, gy] = at(goal);
+            // Ties (and empty plans, which end nowhere) go to the shorter plan.
+            let miss = |p: &Vec<Token>| p.last().map_or(f32::INFINITY, |&t| (at(t)[0] - gx).hypot(at(t)[1] - gy));
+            plans.into_iter().min_by(|a, b| miss(a).total_cmp(&miss(b)).then(a.len().cmp(&b.len()))).unwrap_or_default()
+        }
+    }
 }
 
 #[cfg(test)]
@@ -222,8 +274,49 @@ mod tests {
 
     #[test]
     fn best_of_n_prefers_the_shortest_plan_that_reaches_the_goal() {
-        assert_eq!(best_plan(vec![vec![2, 3, 5, 4], vec![2, 4], vec![2]], 4), vec![2, 4]);
-        assert_eq!(best_plan(vec![vec![2, 3, 5], vec![2, 6]], 4), vec![2, 6]);
-        assert_eq!(best_plan(vec![], 4), Vec::<Token>::new());
+        let xy = [[0.0, 0.0]; 8];
+        assert_eq!(best_plan(vec![vec![2, 3, 5, 4], vec![2, 4], vec![2]], 4, Fallback::Shortest, &xy), vec![2, 4]);
+        assert_eq!(best_plan(vec![vec![2, 3, 5], vec![2, 6]], 4, Fallback::Shortest, &xy), vec![2, 6]);
+        assert_eq!(best_plan(vec![], 4, Fallback::NearestGoal, &xy), Vec::<Token>::new());
+    }
+
+    #[test]
+    fn the_fallback_can_keep_the_plan_that_ends_nearest_the_goal() {
+        // Landmarks on a line, 4 m apart; the goal is landmark 7 at x = 28.
+        let xy: Vec<[f32; 2]> = (0..8).map(|t| [4.0 * t as f32, 0.0]).collect();
+        let plans = vec![vec![1, 2, 3, 4, 5, 6], vec![1, 2], vec![1, 2, 3, 4]];
+        assert_eq!(best_plan(plans.clone(), 7, Fallback::Shortest, &xy), vec![1, 2]);
+        assert_eq!(best_plan(plans.clone(), 7, Fallback::NearestGoal, &xy), vec![1, 2, 3, 4, 5, 6]);
+        // A plan that reaches the goal still wins, however long.
+        let with_goal = [plans, vec![vec![1, 2, 3, 4, 5, 6, 5, 6, 7]]].concat();
+        assert_eq!(best_plan(with_goal, 7, Fallback::NearestGoal, &xy).last(), Some(&7));
+    }
+
+    #[test]
+    fn resync_heads_for_the_successor_of_the_landmark_drifted_into() {
+        use Control::*;
+        let mut f = PlanFollower::new(1, 5, Replan::Resync);
+        f.set_plan(vec![2, 3, 4, 5]);
+        f.observe(1);
+        f.observe(2);
+        assert_eq!(f.control(), Landmark(3));
+        // Drifted back from 2 into 1: the target is 2 again, not 3 (a pair pi_landmark never saw).
+        f.observe(1);
+        assert_eq!((f.control(), f.history()), (Landmark(2), &[1][..]));
+        assert!(!f.needs_plan());
+        // Skipped ahead into 4: the target is 5.
+        f.observe(4);
+        assert_eq!((f.control(), f.history()), (Landmark(5), &[1, 2, 3, 4][..]));
+        // Off the route altogether: plan again from there.
+        f.observe(9);
+        assert!(f.needs_plan());
+        assert_eq!(f.history(), &[1, 2, 3, 4, 9]);
+        // Open loop, the same drift keeps the old target.
+        let mut open = PlanFollower::new(1, 5, Replan::Never);
+        open.set_plan(vec![2, 3, 4, 5]);
+        for t in [1, 2, 1] {
+            open.observe(t);
+        }
+        assert_eq!(open.control(), Landmark(3));
     }
 }

@@ -1,0 +1,260 @@
+//! The paper-style table built from the finished cells: mean and spread over seeds, and a
+//! bootstrap confidence interval over seeds and episodes.
+
+use std::collections::{BTreeSet, HashMap};
+use std::path::Path;
+
+use anyhow::{Context, Result, ensure};
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+use waymark_base::atomic::write_atomic;
+use waymark_base::rng::rng_from_seed;
+
+use super::*;
+
+/// Mean and sample standard deviation (divisor n - 1, as the papers report) of `values`; the
+/// std is 0 for a single value. `None` for no values.
+pub fn mean_std(values: &[f64]) -> Option<(f64, f64)> {
+    let n = values.len();
+    if n == 0 {
+        return None;
+    }
+    let mean = values.iter().sum::<f64>() / n as f64;
+    if n == 1 {
+        return Some((mean, 0.0));
+    }
+    let var = values.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    Some((mean, var.sqrt()))
+}
+
+/// Replicates of the bootstrap behind [`TableEntry::ci95`].
+pub const BOOTSTRAP_REPLICATES: usize = 10_000;
+/// The seed of the bootstrap's stream: fixed, so a table is the same every time it is built.
+const BOOTSTRAP_SEED: u64 = 0x0b00_7572_a90c;
+
+/// A 95% percentile-bootstrap interval, in percent, of the mean success over `seeds` (each its
+/// success in percent and its number of evaluation episodes). Each replicate draws the seeds
+/// with replacement and, within each drawn seed, its episodes (a binomial draw at the seed's
+/// rate), so the interval holds both the spread between seeds and the evaluation's own noise:
+/// two entries whose intervals do not overlap differ by more than either. `None` without seeds.
+pub fn bootstrap_ci95(seeds: &[(f64, usize)]) -> Option<[f64; 2]> {
+    if seeds.is_empty() {
+        return None;
+    }
+    let mut rng = rng_from_seed(BOOTSTRAP_SEED);
+    let mut means: Vec<f64> = (0..BOOTSTRAP_REPLICATES)
+        .map(|_| {
+            let total: f64 = (0..seeds.len())
+                .map(|_| {
+                    let (success, episodes) = seeds[rng.random_range(0..seeds.len())];
+                    let p = success / 100.0;
+                    let hits = (0..episodes).filter(|_| rng.random::<f64>() < p).count();
+                    // A seed without recorded episodes counts at its own rate.
+                    if episodes == 0 { success } else { 100.0 * hits as f64 / episodes as f64 }
+                })
+                .sum();
+            total / seeds.len() as f64
+        })
+        .collect();
+    means.sort_by(f64::total_cmp);
+    let at = |q: f64| means[((means.len() - 1) as f64 * q).round() as usize];
+    Some([at(0.025), at(0.975)])
+}
+
+/// One seed's success in a [`TableEntry`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SeedSuccess {
+    /// The seed.
+    pub seed: u64,
+    /// Its success rate in percent.
+    pub success: f64,
+    /// Its evaluation episodes.
+    pub episodes: usize,
+}
+
+/// One env × agent entry of a [`Table`]; all success numbers in percent.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TableEntry {
+    /// Env id (the row).
+    pub env: String,
+    /// Agent name (the column).
+    pub agent: String,
+    /// Number of finished seeds.
+    pub n: usize,
+    /// Number of planned seeds.
+    pub planned: usize,
+    /// Mean success over the finished seeds; `None` when there are none.
+    pub mean: Option<f64>,
+    /// Sample standard deviation over the finished seeds (0 for one); `None` when there are none.
+    pub std: Option<f64>,
+    /// 95% bootstrap interval of the mean over seeds and episodes ([`bootstrap_ci95`]).
+    pub ci95: Option<[f64; 2]>,
+    /// The finished seeds' success, in plan seed order.
+    pub per_seed: Vec<SeedSuccess>,
+}
+
+impl TableEntry {
+    /// The Markdown text of the entry: `52.3 ± 4.1 [44.0, 60.1]`, the mean and its interval
+    /// alone for one seed (a sample std of one value says nothing), with `(n/planned)` appended
+    /// when seeds are missing (`52.3 ± 4.1 [44.0, 60.1] (2/3)`), and [`MISSING`] when none is
+    /// finished.
+    pub fn render(&self) -> String {
+        let (Some(mean), Some(std)) = (self.mean, self.std) else {
+            return MISSING.to_string();
+        };
+        let spread = if self.n > 1 { format!(" ± {std:.1}") } else { String::new() };
+        let interval = self.ci95.map(|[lo, hi]| format!(" [{lo:.1}, {hi:.1}]")).unwrap_or_default();
+        let missing = if self.n < self.planned { format!(" ({}/{})", self.n, self.planned) } else { String::new() };
+        format!("{mean:.1}{spread}{interval}{missing}")
+    }
+}
+
+/// The benchmark table: rows are envs and columns agents, both in plan order; each entry is the
+/// success rate over seeds in percent, mean ± sample std.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Table {
+    /// Training preset of every cell.
+    pub preset: String,
+    /// Columns, in plan order.
+    pub agents: Vec<String>,
+    /// Rows, in plan order.
+    pub envs: Vec<String>,
+    /// Planned seeds.
+    pub seeds: Vec<u64>,
+    /// The entries, envs outer and agents inner (row-major).
+    pub entries: Vec<TableEntry>,
+    /// Cells that were given but are not in the plan, left out of the table.
+    pub unplanned: Vec<Cell>,
+}
+
+impl Table {
+    /// Builds the table of `plan` from `results`. Cells outside the plan are left out and listed
+    /// in [`Table::unplanned`]. Errors on a result of another preset and on two different results
+    /// for one cell (identical duplicates count once).
+    pub fn new(plan: &Plan, results: &[CellResult]) -> Result<Table> {
+        let mut by_cell: HashMap<Cell, &CellResult> = HashMap::new();
+        let mut unplanned = BTreeSet::new();
+        for result in results {
+            let cell = result.cell();
+            ensure!(
+                result.preset == plan.preset,
+                "the result of {cell} was run with preset `{}`, but the plan's preset is `{}`",
+                result.preset,
+                plan.preset
+            );
+            if !plan.contains(&cell) {
+                unplanned.insert(cell);
+                continue;
+            }
+            if let Some(previous) = by_cell.insert(cell.clone(), result) {
+                ensure!(previous == result, "two different results for {cell}");
+            }
+        }
+        let mut entries = Vec::with_capacity(plan.envs.len() * plan.agents.len());
+        for env in &plan.envs {
+            for agent in &plan.agents {
+                let per_seed: Vec<SeedSuccess> = plan
+                    .seeds
+                    .iter()
+                    .filter_map(|&seed| {
+                        let cell = Cell { agent: agent.clone(), env: env.clone(), seed };
+                        by_cell.get(&cell).map(|r| SeedSuccess { seed, success: 100.0 * r.success_rate, episodes: r.episodes })
+                    })
+                    .collect();
+                let values: Vec<f64> = per_seed.iter().map(|s| s.success).collect();
+                let stats = mean_std(&values);
+                entries.push(TableEntry {
+                    env: env.clone(),
+                    agent: agent.clone(),
+                    n: per_seed.len(),
+                    planned: plan.seeds.len(),
+                    mean: stats.map(|s| s.0),
+                    std: stats.map(|s| s.1),
+                    ci95: bootstrap_ci95(&per_seed.iter().map(|s| (s.success, s.episodes)).collect::<Vec<_>>()),
+                    per_seed,
+                });
+            }
+        }
+        Ok(Table {
+            preset: plan.preset.clone(),
+            agents: plan.agents.clone(),
+            envs: plan.envs.clone(),
+            seeds: plan.seeds.clone(),
+            entries,
+            unplanned: unplanned.into_iter().collect(),
+        })
+    }
+
+    /// The entry of `env` and `agent`, if both are in the table.
+    pub fn entry(&self, env: &str, agent: &str) -> Option<&TableEntry> {
+        self.entries.iter().find(|e| e.env == env && e.agent == agent)
+    }
+
+    /// Whether every planned cell is finished.
+    pub fn is_complete(&self) -> bool {
+        self.entries.iter().all(|e| e.n == e.planned)
+    }
+
+    /// Number of finished cells and of planned cells.
+    pub fn progress(&self) -> (usize, usize) {
+        self.entries.iter().fold((0, 0), |(n, p), e| (n + e.n, p + e.planned))
+    }
+
+    /// The paper-style Markdown table, `| env | gcbc | hiql |`, then a caption line saying what
+    /// the numbers are.
+    pub fn to_markdown(&self) -> String {
+        let mut md = format!("| env | {} |\n", self.agents.join(" | "));
+        md.push_str(&format!("|---|{}\n", "---|".repeat(self.agents.len())));
+        for (row, env) in self.envs.iter().enumerate() {
+            let cells: Vec<String> = self.entries[row * self.agents.len()..(row + 1) * self.agents.len()].iter().map(TableEntry::render).collect();
+            md.push_str(&format!("| {env} | {} |\n", cells.join(" | ")));
+        }
+        let (done, planned) = self.progress();
+        md.push_str(&format!(
+            "\nSuccess rate (%), mean ± sample std over {} seed{} [95% bootstrap interval over seeds and episodes], \
+             preset `{}`; {done}/{planned} cells finished. `(n/{})`: only n seeds finished; {MISSING}: none.\n",
+            self.seeds.len(),
+            if self.seeds.len() == 1 { "" } else { "s" },
+            self.preset,
+            self.seeds.len()
+        ));
+        md
+    }
+
+    /// The table in long CSV format, one line per env × agent:
+    /// `env,agent,n,mean,std,ci95_low,ci95_high,seeds`, with the numbers in percent (empty when
+    /// no seed finished) and `seeds` the finished seeds separated by spaces.
+    pub fn to_csv(&self) -> String {
+        let mut csv = String::from("env,agent,n,mean,std,ci95_low,ci95_high,seeds\n");
+        let num = |x: Option<f64>| x.map(|x| x.to_string()).unwrap_or_default();
+        for e in &self.entries {
+            let seeds: Vec<String> = e.per_seed.iter().map(|s| s.seed.to_string()).collect();
+            let (lo, hi) = (e.ci95.map(|c| c[0]), e.ci95.map(|c| c[1]));
+            csv.push_str(&format!("{},{},{},{},{},{},{},{}\n", e.env, e.agent, e.n, num(e.mean), num(e.std), num(lo), num(hi), seeds.join(" ")));
+        }
+        csv
+    }
+
+    /// The whole table as pretty JSON, per-seed values included (all success numbers in percent).
+    pub fn to_json(&self) -> Result<String> {
+        let mut json = serde_json::to_string_pretty(self)?;
+        json.push('\n');
+        Ok(json)
+    }
+}
+
+/// Writes `dir/table.md`, `dir/table.csv` and `dir/table.json` atomically.
+pub fn write_table(dir: &Path, table: &Table) -> Result<()> {
+    for (name, text) in [("table.md", table.to_markdown()), ("table.csv", table.to_csv()), ("table.json", table.to_json()?)] {
+        let path = dir.join(name);
+        write_atomic(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// The table of the out dir `dir` as it stands: its plan and the cells finished so far.
+pub fn load_table(dir: &Path) -> Result<Table> {
+    let plan = Plan::load(dir)?;
+    let results: Vec<CellResult> = read_cells(dir)?.into_iter().map(|(_, r)| r).collect();
+    Table::new(&plan, &results).with_context(|| format!("building the table of {}", dir.display()))
+}
