@@ -349,8 +349,9 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     let record = run.join("eval.rrd");
     let eval = json(&waymark(&tmp.0, &["--maze-file", maze, "eval", run_s, "--record", record.to_str().unwrap(), "--json"]));
     assert!(eval["success_rate"].as_f64().unwrap() >= 0.15, "{eval}");
-    // Plans are sampled (temperature 0.9) from the evaluation's seeded RNG: the same again.
-    let again = json(&waymark(&tmp.0, &["--maze-file", maze, "eval", run_s, "--json"]));
+    // Plans are sampled (temperature 0.9) from the evaluation's seeded RNG: the same again,
+    // and without the maze file: run.json holds the env's whole spec, maze included.
+    let again = json(&waymark(&tmp.0, &["eval", run_s, "--json"]));
     assert_eq!(again["mean_final_distance"], eval["mean_final_distance"]);
     // The appendix's closed loop on the same checkpoint, by overriding the inference settings;
     // misspelt fields and wrong types are refused with the field named.
