@@ -48,6 +48,9 @@ pub struct EvalRequest {
     pub record: Option<PathBuf>,
     /// `PATH=VALUE` changes to the run's agent config for this evaluation.
     pub overrides: Vec<String>,
+    /// Evaluate the checkpoint of this step instead of the last one (the steps of the preset's
+    /// `eval_at` are kept).
+    pub checkpoint: Option<u64>,
 }
 
 /// What evaluation reports (also written into the run, see [`report_file`]).
@@ -157,6 +160,8 @@ pub struct ReportKey<'a> {
     pub episodes: Option<usize>,
     pub seed: u64,
     pub temperature: f64,
+    /// `Some(step)` when an earlier checkpoint than the last is evaluated.
+    pub checkpoint: Option<u64>,
 }
 
 /// Where evaluation writes its report in the run directory: `eval.json` for the run's own env,
@@ -180,7 +185,35 @@ pub fn report_file(key: &ReportKey) -> String {
     if key.temperature != 0.0 {
         name += &format!(".t{}", key.temperature);
     }
+    if let Some(step) = key.checkpoint {
+        name += &format!(".step{step}");
+    }
     name + ".json"
+}
+
+/// The headline numbers of a set of episodes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    pub episodes: usize,
+    pub successes: usize,
+    pub success_rate: f64,
+    /// Mean distance (m) from the robot to the goal at the start and at the end.
+    pub mean_start_distance: f64,
+    pub mean_final_distance: f64,
+}
+
+impl Summary {
+    pub fn of(traces: &[EpisodeTrace]) -> Summary {
+        let successes = traces.iter().filter(|t| t.success).count();
+        let mean = |f: &dyn Fn(&EpisodeTrace) -> f64| traces.iter().map(f).sum::<f64>() / traces.len().max(1) as f64;
+        Summary {
+            episodes: traces.len(),
+            successes,
+            success_rate: successes as f64 / traces.len().max(1) as f64,
+            mean_start_distance: mean(&|t| distance(t.start_xy, t.goal_xy)),
+            mean_final_distance: mean(&final_distance),
+        }
+    }
 }
 
 /// Evaluates the run's last checkpoint; returns the report (also written into the run, see
@@ -198,7 +231,7 @@ pub fn evaluate(req: &EvalRequest, registry: &Registry) -> Result<(EvalReport, V
     let probe = spec.make().with_context(|| format!("cannot build {env_id}"))?;
     let ctx = agent_context(probe.observation_space().dim(), probe.action_space().dim(), probe.grid(), run.seed);
     // A checkpoint for other dimensions fails to load with the mismatching tensor named.
-    let (mut agent, restored) = load_agent(&run, &req.run, &ctx)?;
+    let (mut agent, restored) = load_agent(&run, &req.run, &ctx, req.checkpoint)?;
     let step = restored.step;
     ensure!(step > 0, "{} has no checkpoint yet: train it first", req.run.display());
     let episodes = req.episodes.unwrap_or(run.preset.eval_episodes);
@@ -208,8 +241,7 @@ pub fn evaluate(req: &EvalRequest, registry: &Registry) -> Result<(EvalReport, V
     let traces = run_episodes(&spec, agent.as_mut(), episodes, req.seed, req.temperature, req.record.is_some())?;
     let seconds = started.elapsed().as_secs_f64();
     let per_task_success = task_counts(&traces, probe.num_tasks()).into_iter().map(|(n, s)| s as f64 / n as f64).collect();
-    let successes = traces.iter().filter(|t| t.success).count();
-    let mean = |f: &dyn Fn(&EpisodeTrace) -> f64| traces.iter().map(f).sum::<f64>() / traces.len() as f64;
+    let summary = Summary::of(&traces);
     let report = EvalReport {
         run: req.run.clone(),
         agent: run.agent.name().to_string(),
@@ -217,17 +249,19 @@ pub fn evaluate(req: &EvalRequest, registry: &Registry) -> Result<(EvalReport, V
         checkpoint_step: step,
         temperature: req.temperature,
         episodes,
-        successes,
-        success_rate: successes as f64 / episodes as f64,
+        successes: summary.successes,
+        success_rate: summary.success_rate,
         per_task_success,
-        mean_start_distance: mean(&|t| distance(t.start_xy, t.goal_xy)),
-        mean_final_distance: mean(&final_distance),
+        mean_start_distance: summary.mean_start_distance,
+        mean_final_distance: summary.mean_final_distance,
         seconds,
         overrides: req.overrides.clone(),
         succeeded: Outcome::of(traces.iter().filter(|t| t.success)),
         failed: Outcome::of(traces.iter().filter(|t| !t.success)),
     };
+    let last = *crate::run::checkpoints(&req.run)?.last().expect("a checkpoint was loaded");
     let file = report_file(&ReportKey {
+        checkpoint: (step != last).then_some(step),
         run_env: &run.env,
         env: &report.env,
         overridden: !req.overrides.is_empty(),
@@ -367,11 +401,12 @@ mod tests {
 
     #[test]
     fn each_departure_from_the_protocol_names_its_own_report() {
-        let protocol = ReportKey { run_env: "a-v0", env: "a-v0", overridden: false, episodes: None, seed: 0, temperature: 0.0 };
+        let protocol = ReportKey { run_env: "a-v0", env: "a-v0", overridden: false, episodes: None, seed: 0, temperature: 0.0, checkpoint: None };
         assert_eq!(report_file(&protocol), "eval.json");
         assert_eq!(report_file(&ReportKey { env: "random-a-v0", ..protocol }), "eval@random-a-v0.json");
         let quick = ReportKey { overridden: true, episodes: Some(5), ..protocol };
         assert_eq!(report_file(&quick), "eval.set.e5.json");
         assert_eq!(report_file(&ReportKey { seed: 3, temperature: 1.0, ..protocol }), "eval.seed3.t1.json");
+        assert_eq!(report_file(&ReportKey { checkpoint: Some(5000), ..protocol }), "eval.step5000.json");
     }
 }

@@ -145,11 +145,18 @@ pub struct Restored {
     pub seconds: f64,
 }
 
-/// The agent of `run` with the state of its last checkpoint, and where that checkpoint stands.
-pub fn load_agent(run: &RunFile, dir: &Path, ctx: &AgentContext) -> Result<(Box<dyn Agent>, Restored)> {
+/// The agent of `run` with the state of its last checkpoint (or of the checkpoint of `at`),
+/// and where that checkpoint stands.
+pub fn load_agent(run: &RunFile, dir: &Path, ctx: &AgentContext, at: Option<u64>) -> Result<(Box<dyn Agent>, Restored)> {
     let mut agent = run.agent.build(ctx)?;
-    let Some(&step) = checkpoints(dir)?.last() else {
-        return Ok((agent, Restored::default()));
+    let steps = checkpoints(dir)?;
+    let step = match at {
+        Some(step) if steps.contains(&step) => step,
+        Some(step) => bail!("{} has no checkpoint of step {step} (it has {steps:?}; the preset's eval_at steps are kept)", dir.display()),
+        None => match steps.last() {
+            Some(&step) => step,
+            None => return Ok((agent, Restored::default())),
+        },
     };
     let (tensors, meta) = checkpoint::load(&checkpoint_path(dir, step))?;
     agent.load_state(&tensors).with_context(|| format!("restoring checkpoint step {step} of {}", dir.display()))?;
@@ -164,8 +171,9 @@ pub fn load_agent(run: &RunFile, dir: &Path, ctx: &AgentContext) -> Result<(Box<
     Ok((agent, Restored { step, seconds }))
 }
 
-/// Writes the checkpoint of `step`; `seconds` is the run's training time up to it.
-pub fn save_checkpoint(dir: &Path, agent: &dyn Agent, name: &str, step: u64, seconds: f64) -> Result<()> {
+/// Writes the checkpoint of `step`; `seconds` is the run's training time up to it. The last
+/// two checkpoints are kept, and those of the steps in `keep` (the learning curve's).
+pub fn save_checkpoint(dir: &Path, agent: &dyn Agent, name: &str, step: u64, seconds: f64, keep: &[u64]) -> Result<()> {
     let meta = HashMap::from([
         ("step".to_string(), step.to_string()),
         ("agent".to_string(), name.to_string()),
@@ -174,7 +182,7 @@ pub fn save_checkpoint(dir: &Path, agent: &dyn Agent, name: &str, step: u64, sec
     checkpoint::save(&checkpoint_path(dir, step), &agent.state()?, &meta)?;
     // Keep the last two: the newest, and one more in case the newest is on a failing disk.
     let steps = checkpoints(dir)?;
-    for old in steps.iter().rev().skip(2) {
+    for old in steps.iter().rev().skip(2).filter(|s| !keep.contains(s)) {
         std::fs::remove_file(checkpoint_path(dir, *old))?;
     }
     Ok(())

@@ -20,6 +20,7 @@ use waymark_learn::preset::{apply_maze_settings, apply_preset_settings};
 use waymark_learn::{AgentConfig, GoalBatch, GoalSampler, Preset};
 use waymark_registry::Registry;
 
+use crate::evaluate::{Summary, run_episodes};
 use crate::record::Recorder;
 use crate::run::{MetricsRow, RunFile, agent_context, checkpoints, load_agent, preset_dataset, save_checkpoint, streams};
 
@@ -101,6 +102,44 @@ fn prepare_run(req: &TrainRequest, registry: &Registry, show_progress: bool) -> 
     Ok(run)
 }
 
+/// The split of the rows of the evaluations at [`Preset::eval_at`].
+pub const EVAL_SPLIT: &str = "eval";
+
+/// One point of a run's learning curve: an evaluation during training.
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+pub struct CurvePoint {
+    /// Updates trained when it was taken.
+    pub steps: u64,
+    pub success_rate: f64,
+    pub episodes: usize,
+    pub mean_final_distance: f64,
+}
+
+/// The run's learning curve so far: its `eval` rows in `metrics.jsonl`, by step.
+pub fn learning_curve(dir: &Path) -> Result<Vec<CurvePoint>> {
+    let path = dir.join("metrics.jsonl");
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let mut curve: Vec<CurvePoint> = std::fs::read_to_string(&path)?
+        .lines()
+        .filter_map(|l| serde_json::from_str::<MetricsRow>(l).ok())
+        .filter(|r| r.split == EVAL_SPLIT)
+        .map(|r| {
+            let get = |k: &str| r.metrics.get(k).copied().unwrap_or(f64::NAN);
+            CurvePoint {
+                steps: r.step,
+                success_rate: get("success_rate"),
+                episodes: get("episodes") as usize,
+                mean_final_distance: get("mean_final_distance"),
+            }
+        })
+        .collect();
+    curve.sort_by_key(|p| p.steps);
+    curve.dedup_by_key(|p| p.steps);
+    Ok(curve)
+}
+
 /// The split of the rows an agent's [`waymark_learn::Agent::prepare`] stage writes
 /// (`prepare/tokenizer`, ...); their `step` counts within the stage.
 const PREPARE_SPLIT: &str = "prepare/";
@@ -138,10 +177,12 @@ pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Re
     let spec = run.env_spec(registry)?;
     let ctx = agent_context(train_data.obs_dim(), train_data.action_dim(), &spec.config.maze.grid, run.seed);
     let resumed = !checkpoints(dir)?.is_empty();
-    let (mut agent, restored) = load_agent(&run, dir, &ctx)?;
+    let (mut agent, restored) = load_agent(&run, dir, &ctx, None)?;
     let start_step = restored.step;
     let started = Instant::now();
-    let run_seconds = || restored.seconds + started.elapsed().as_secs_f64();
+    // Evaluations along the way are not training time.
+    let eval_seconds = std::cell::Cell::new(0.0);
+    let run_seconds = || restored.seconds + started.elapsed().as_secs_f64() - eval_seconds.get();
     let sampler = GoalSampler::new(&train_data, run.agent.sampler()).map_err(anyhow::Error::msg)?;
     let val_sampler = GoalSampler::new(&val_data, run.agent.sampler()).map_err(anyhow::Error::msg)?;
     let preset = &run.preset;
@@ -169,7 +210,7 @@ pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Re
         metrics_file.flush()?;
         // The fitted stages are kept even if the run is killed before its first update
         // checkpoint.
-        save_checkpoint(dir, agent.as_ref(), run.agent.name(), start_step, run_seconds())?;
+        save_checkpoint(dir, agent.as_ref(), run.agent.name(), start_step, run_seconds(), &preset.eval_at)?;
     }
     let batch_seed = derive_seed(run.seed, streams::BATCHES);
     let val_seed = derive_seed(run.seed, streams::VALIDATION);
@@ -205,6 +246,21 @@ pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Re
             count = 0;
             interval_start = Instant::now();
         }
+        if preset.eval_at.contains(&done) && done < preset.train_steps {
+            let evaluated = Instant::now();
+            let summary = Summary::of(&run_episodes(&spec, agent.as_mut(), preset.eval_episodes, 0, 0.0, false)?);
+            let seconds = evaluated.elapsed().as_secs_f64();
+            eval_seconds.set(eval_seconds.get() + seconds);
+            interval_start += evaluated.elapsed();
+            let metrics = BTreeMap::from([
+                ("success_rate".to_string(), summary.success_rate),
+                ("episodes".to_string(), summary.episodes as f64),
+                ("mean_final_distance".to_string(), summary.mean_final_distance),
+                ("seconds".to_string(), seconds),
+            ]);
+            new_rows.push(MetricsRow { step: done, split: EVAL_SPLIT.into(), metrics });
+            bar.println(format!("step {done}: {}/{} goals reached", summary.successes, summary.episodes));
+        }
         if done % preset.validate_every == 0 || done == preset.train_steps {
             val_sampler.sample(preset.batch_size, &mut rng_from_seed(derive_seed(val_seed, done)), &mut batch);
             let metrics: BTreeMap<String, f64> = agent.validate(&batch)?.into_iter().collect();
@@ -215,14 +271,16 @@ pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Re
             writeln!(metrics_file, "{}", serde_json::to_string(&row)?)?;
             rows.push(row);
         }
-        if done % preset.checkpoint_every == 0 || done == preset.train_steps {
+        // The learning curve's steps get a checkpoint, kept, so other envs can be evaluated
+        // there later (a bench's EVAL@TRAIN cells).
+        if done % preset.checkpoint_every == 0 || done == preset.train_steps || preset.eval_at.contains(&done) {
             metrics_file.flush()?;
-            save_checkpoint(dir, agent.as_ref(), run.agent.name(), done, run_seconds())?;
+            save_checkpoint(dir, agent.as_ref(), run.agent.name(), done, run_seconds(), &preset.eval_at)?;
         }
     }
     bar.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();
-    let update_seconds = updates_started.elapsed().as_secs_f64();
+    let update_seconds = updates_started.elapsed().as_secs_f64() - eval_seconds.get();
     let trained = preset.train_steps.saturating_sub(start_step);
     write_curves(dir, &run, &serde_json::to_string_pretty(&spec)?, &rows)?;
     Ok(TrainReport {

@@ -149,6 +149,58 @@ fn a_killed_run_resumes_to_the_same_result() {
 }
 
 #[test]
+fn a_preset_with_eval_at_gives_learning_curves() {
+    let tmp = TempDir::new("curves");
+    let preset = tiny_preset(&tmp, 200);
+    let text = std::fs::read_to_string(&preset).unwrap().replace("eval_episodes = 4\n", "eval_episodes = 4\neval_at = [100]\n");
+    let preset = tmp.write("curves.toml", &text).display().to_string();
+    let out = tmp.0.join("bench");
+    let envs = "antmaze-medium-diverse-v0,random-antmaze-medium-v0@antmaze-medium-diverse-v0";
+    json_free_run(&waymark(
+        &tmp.0,
+        &["bench", "--agents", "gcbc", "--envs", envs, "--seeds", "0", "--preset", &preset, "--out", out.to_str().unwrap()],
+    ));
+    let run = out.join("runs/gcbc__antmaze-medium-diverse-v0__seed0");
+    // The curve's checkpoint is kept beside the last two; the run's recording has the curve.
+    assert!(run.join("checkpoints/step-000000100.safetensors").exists());
+    let curves = read_recording(&run.join("train.rrd")).unwrap();
+    assert_eq!(curves["/curves/eval/success_rate"].rows, 1, "{:?}", curves.keys());
+    // Both cells hold a curve: the own env's from training, the other env's from the kept checkpoint.
+    for (cell, report) in [
+        ("gcbc__antmaze-medium-diverse-v0__seed0", None),
+        ("gcbc__random-antmaze-medium-v0@antmaze-medium-diverse-v0__seed0", Some("eval@random-antmaze-medium-v0.step100.json")),
+    ] {
+        let cell: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("cells").join(format!("{cell}.json"))).unwrap()).unwrap();
+        assert_eq!(cell["curve"].as_array().unwrap().len(), 1, "{cell}");
+        assert_eq!((cell["curve"][0]["steps"].as_u64(), cell["curve"][0]["episodes"].as_u64()), (Some(100), Some(4)), "{cell}");
+        if let Some(report) = report {
+            assert!(run.join(report).exists());
+        }
+    }
+    let table = std::fs::read_to_string(out.join("table.md")).unwrap();
+    assert!(
+        table.starts_with("| env | updates | gcbc |") && table.contains("| antmaze-medium-diverse-v0 | 100 |") && table.contains("| 200 (final) |"),
+        "{table}"
+    );
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("table.json")).unwrap()).unwrap();
+    assert_eq!(json["budgets"], serde_json::json!([100]));
+    assert_eq!(json["entries"][0]["curve"][0]["n"], 1);
+    // An eval_at past the budget is refused when the preset loads.
+    let bad = tmp.write("bad.toml", &text.replace("eval_at = [100]", "eval_at = [100, 200]"));
+    let err = stderr(&waymark(
+        &tmp.0,
+        &["train", "gcbc", "--env", "antmaze-medium-diverse-v0", "--preset", bad.to_str().unwrap(), "--out", tmp.0.join("bad").to_str().unwrap()],
+    ));
+    assert!(err.contains("eval_at"), "{err}");
+}
+
+/// Asserts that a command without `--json` succeeded.
+fn json_free_run(out: &Output) {
+    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
 fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     let tmp = TempDir::new("bench");
     let preset = tiny_preset(&tmp, 200);

@@ -25,6 +25,11 @@ pub struct Preset {
     pub checkpoint_every: u64,
     /// Evaluation episodes per run (cycled over the env's tasks).
     pub eval_episodes: usize,
+    /// Update counts below `train_steps` at which training also evaluates the agent
+    /// (`eval_episodes` episodes under the protocol): the learning curve, as `eval` rows in
+    /// `metrics.jsonl`, `curves/eval/*` in `train.rrd` and a budget column in bench tables.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub eval_at: Vec<u64>,
     /// Hidden widths of actors; `None` keeps the agent's defaults.
     pub actor_hidden: Option<Vec<usize>>,
     /// Hidden widths of value/critic/representation nets; `None` keeps the defaults.
@@ -96,6 +101,13 @@ impl Preset {
         }
         if self.batch_size == 0 || self.eval_episodes == 0 || self.dataset.episodes == 0 || self.dataset.steps == 0 {
             return Err("batch_size, eval_episodes and the dataset size must be at least 1".into());
+        }
+        if !self.eval_at.windows(2).all(|w| w[0] < w[1]) || self.eval_at.iter().any(|&s| s == 0 || s >= self.train_steps) {
+            return Err(format!(
+                "eval_at {:?} must be increasing update counts between 1 and train_steps - 1 ({})",
+                self.eval_at,
+                self.train_steps - 1
+            ));
         }
         Ok(())
     }

@@ -34,6 +34,10 @@ pub struct EvalArgs {
     /// Repeatable. A field that changes a network's shape fails when the checkpoint loads.
     #[arg(long = "set", value_name = "PATH=VALUE")]
     pub overrides: Vec<String>,
+    /// Evaluate the checkpoint of this step instead of the last (a preset's `eval_at` steps
+    /// are kept).
+    #[arg(long, value_name = "STEP")]
+    pub checkpoint: Option<u64>,
     #[arg(long)]
     pub json: bool,
 }
@@ -48,6 +52,7 @@ impl EvalArgs {
             temperature: self.temperature,
             record: self.record.clone(),
             overrides: self.overrides.clone(),
+            checkpoint: self.checkpoint,
         }
     }
 }

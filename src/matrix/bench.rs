@@ -14,7 +14,7 @@ use waymark_registry::Registry;
 use super::*;
 use crate::evaluate::{EvalRequest, evaluate};
 use crate::run::preset_dataset;
-use crate::train::{TrainRequest, train};
+use crate::train::{TrainRequest, learning_curve, train};
 
 /// How to run a plan.
 pub struct BenchOptions<'a> {
@@ -74,7 +74,7 @@ fn run_cells(opts: &BenchOptions, registry: &Registry, log: &dyn Fn(&str)) -> Re
         };
         let trained = train(&request, registry, true)?;
         let eval_env = (cell.eval_env() != cell.train_env()).then(|| cell.eval_env().to_string());
-        let (report, _) = evaluate(&EvalRequest { run: run_dir.clone(), env: eval_env, ..EvalRequest::default() }, registry)?;
+        let (report, _) = evaluate(&EvalRequest { run: run_dir.clone(), env: eval_env.clone(), ..EvalRequest::default() }, registry)?;
         let result = CellResult {
             agent: cell.agent.clone(),
             env: cell.env.clone(),
@@ -90,6 +90,12 @@ fn run_cells(opts: &BenchOptions, registry: &Registry, log: &dyn Fn(&str)) -> Re
             eval_seconds: report.seconds,
             run_dir: run_dir.display().to_string(),
             commit: opts.commit.clone(),
+            // An EVAL@TRAIN cell evaluates elsewhere than the run's curve did: its curve is the
+            // training env's.
+            curve: match &eval_env {
+                None => learning_curve(&run_dir)?,
+                Some(_) => eval_curve(&run_dir, eval_env.clone(), registry)?,
+            },
         };
         write_cell(out, &result)?;
         log(&format!(
@@ -103,6 +109,24 @@ fn run_cells(opts: &BenchOptions, registry: &Registry, log: &dyn Fn(&str)) -> Re
         ));
     }
     Ok(())
+}
+
+/// The learning curve of a run on another env than its own (an `EVAL@TRAIN` cell): each kept
+/// checkpoint of the preset's `eval_at` steps evaluated there.
+fn eval_curve(run_dir: &Path, env: Option<String>, registry: &Registry) -> Result<Vec<crate::train::CurvePoint>> {
+    let run = crate::run::RunFile::load(run_dir)?;
+    let mut curve = Vec::new();
+    for &step in &run.preset.eval_at {
+        let (report, _) =
+            evaluate(&EvalRequest { run: run_dir.to_path_buf(), env: env.clone(), checkpoint: Some(step), ..EvalRequest::default() }, registry)?;
+        curve.push(crate::train::CurvePoint {
+            steps: step,
+            success_rate: report.success_rate,
+            episodes: report.episodes,
+            mean_final_distance: report.mean_final_distance,
+        });
+    }
+    Ok(curve)
 }
 
 /// Runs the shard as `jobs` child processes, child `j` taking the sub-shard

@@ -38,6 +38,10 @@ pub struct CellResult {
     pub run_dir: String,
     /// Git commit the binary that ran the cell was built from (`-dirty`: with edits), when known.
     pub commit: Option<String>,
+    /// The run's evaluations during training (the preset's `eval_at`), by update count; the
+    /// cell's own numbers are the final evaluation's.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub curve: Vec<crate::train::CurvePoint>,
 }
 
 impl CellResult {
@@ -58,6 +62,9 @@ impl CellResult {
         }
         for (what, t) in [("training", self.train_seconds), ("evaluation", self.eval_seconds)] {
             ensure!(t.is_finite() && t >= 0.0, "cell {} has {what} time {t} s", self.cell());
+        }
+        if let Some(p) = self.curve.iter().find(|p| !fraction(p.success_rate)) {
+            bail!("cell {} has success rate {} at step {}, not in [0, 1]", self.cell(), p.success_rate, p.steps);
         }
         Ok(())
     }

@@ -130,6 +130,7 @@ mod tests {
             eval_seconds: 3.25,
             run_dir: format!("runs/{agent}/{env}/{seed}"),
             commit: Some("abc123".into()),
+            curve: Vec::new(),
         }
     }
 

@@ -91,6 +91,40 @@ pub struct TableEntry {
     pub ci95: Option<[f64; 2]>,
     /// The finished seeds' success, in plan seed order.
     pub per_seed: Vec<SeedSuccess>,
+    /// The learning curve: the same statistics at each of the table's [`Table::budgets`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub curve: Vec<BudgetEntry>,
+}
+
+/// An entry's statistics at one budget of its learning curve, over the seeds evaluated there.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BudgetEntry {
+    /// Updates trained.
+    pub steps: u64,
+    pub n: usize,
+    pub mean: Option<f64>,
+    pub std: Option<f64>,
+    pub ci95: Option<[f64; 2]>,
+}
+
+impl BudgetEntry {
+    /// Statistics of `seeds` (success in percent, episodes) at `steps` updates.
+    fn of(steps: u64, seeds: &[(f64, usize)]) -> BudgetEntry {
+        let values: Vec<f64> = seeds.iter().map(|s| s.0).collect();
+        let stats = mean_std(&values);
+        BudgetEntry { steps, n: seeds.len(), mean: stats.map(|s| s.0), std: stats.map(|s| s.1), ci95: bootstrap_ci95(seeds) }
+    }
+
+    /// As [`TableEntry::render`], with `planned` seeds planned.
+    fn render(&self, planned: usize) -> String {
+        let (Some(mean), Some(std)) = (self.mean, self.std) else {
+            return MISSING.to_string();
+        };
+        let spread = if self.n > 1 { format!(" ± {std:.1}") } else { String::new() };
+        let interval = self.ci95.map(|[lo, hi]| format!(" [{lo:.1}, {hi:.1}]")).unwrap_or_default();
+        let missing = if self.n < planned { format!(" ({}/{planned})", self.n) } else { String::new() };
+        format!("{mean:.1}{spread}{interval}{missing}")
+    }
 }
 
 impl TableEntry {
@@ -99,13 +133,7 @@ impl TableEntry {
     /// when seeds are missing (`52.3 ± 4.1 [44.0, 60.1] (2/3)`), and [`MISSING`] when none is
     /// finished.
     pub fn render(&self) -> String {
-        let (Some(mean), Some(std)) = (self.mean, self.std) else {
-            return MISSING.to_string();
-        };
-        let spread = if self.n > 1 { format!(" ± {std:.1}") } else { String::new() };
-        let interval = self.ci95.map(|[lo, hi]| format!(" [{lo:.1}, {hi:.1}]")).unwrap_or_default();
-        let missing = if self.n < self.planned { format!(" ({}/{})", self.n, self.planned) } else { String::new() };
-        format!("{mean:.1}{spread}{interval}{missing}")
+        BudgetEntry { steps: 0, n: self.n, mean: self.mean, std: self.std, ci95: self.ci95 }.render(self.planned)
     }
 }
 
@@ -121,6 +149,13 @@ pub struct Table {
     pub envs: Vec<String>,
     /// Planned seeds.
     pub seeds: Vec<u64>,
+    /// Update counts of the learning curves the cells hold (the preset's `eval_at`), below the
+    /// final evaluation's; empty without curves.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub budgets: Vec<u64>,
+    /// Updates of the final evaluation (the cells' `train_steps`), when the cells agree.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_steps: Option<u64>,
     /// The entries, envs outer and agents inner (row-major).
     pub entries: Vec<TableEntry>,
     /// Cells that were given but are not in the plan, left out of the table.
@@ -150,6 +185,9 @@ impl Table {
                 ensure!(previous == result, "two different results for {cell}");
             }
         }
+        let budgets: Vec<u64> = by_cell.values().flat_map(|r| r.curve.iter().map(|p| p.steps)).collect::<BTreeSet<_>>().into_iter().collect();
+        let steps: BTreeSet<usize> = by_cell.values().map(|r| r.train_steps).collect();
+        let final_steps = (steps.len() == 1).then(|| *steps.first().expect("one") as u64);
         let mut entries = Vec::with_capacity(plan.envs.len() * plan.agents.len());
         for env in &plan.envs {
             for agent in &plan.agents {
@@ -163,6 +201,19 @@ impl Table {
                     .collect();
                 let values: Vec<f64> = per_seed.iter().map(|s| s.success).collect();
                 let stats = mean_std(&values);
+                let results: Vec<&CellResult> =
+                    plan.seeds.iter().filter_map(|&seed| by_cell.get(&Cell { agent: agent.clone(), env: env.clone(), seed }).copied()).collect();
+                let curve = budgets
+                    .iter()
+                    .map(|&b| {
+                        let at: Vec<(f64, usize)> = results
+                            .iter()
+                            .filter_map(|r| r.curve.iter().find(|p| p.steps == b))
+                            .map(|p| (100.0 * p.success_rate, p.episodes))
+                            .collect();
+                        BudgetEntry::of(b, &at)
+                    })
+                    .collect();
                 entries.push(TableEntry {
                     env: env.clone(),
                     agent: agent.clone(),
@@ -172,6 +223,7 @@ impl Table {
                     std: stats.map(|s| s.1),
                     ci95: bootstrap_ci95(&per_seed.iter().map(|s| (s.success, s.episodes)).collect::<Vec<_>>()),
                     per_seed,
+                    curve,
                 });
             }
         }
@@ -180,6 +232,8 @@ impl Table {
             agents: plan.agents.clone(),
             envs: plan.envs.clone(),
             seeds: plan.seeds.clone(),
+            budgets,
+            final_steps,
             entries,
             unplanned: unplanned.into_iter().collect(),
         })
@@ -203,16 +257,32 @@ impl Table {
     /// The paper-style Markdown table, `| env | gcbc | hiql |`, then a caption line saying what
     /// the numbers are.
     pub fn to_markdown(&self) -> String {
-        let mut md = format!("| env | {} |\n", self.agents.join(" | "));
-        md.push_str(&format!("|---|{}\n", "---|".repeat(self.agents.len())));
+        let agents = self.agents.len();
+        let mut md = String::new();
+        if self.budgets.is_empty() {
+            md.push_str(&format!("| env | {} |\n|---|{}\n", self.agents.join(" | "), "---|".repeat(agents)));
+        } else {
+            md.push_str(&format!("| env | updates | {} |\n|---|---|{}\n", self.agents.join(" | "), "---|".repeat(agents)));
+        }
         for (row, env) in self.envs.iter().enumerate() {
-            let cells: Vec<String> = self.entries[row * self.agents.len()..(row + 1) * self.agents.len()].iter().map(TableEntry::render).collect();
-            md.push_str(&format!("| {env} | {} |\n", cells.join(" | ")));
+            let entries = &self.entries[row * agents..(row + 1) * agents];
+            let finals: Vec<String> = entries.iter().map(TableEntry::render).collect();
+            if self.budgets.is_empty() {
+                md.push_str(&format!("| {env} | {} |\n", finals.join(" | ")));
+                continue;
+            }
+            for (k, budget) in self.budgets.iter().enumerate() {
+                let cells: Vec<String> = entries.iter().map(|e| e.curve[k].render(e.planned)).collect();
+                md.push_str(&format!("| {env} | {budget} | {} |\n", cells.join(" | ")));
+            }
+            let last = self.final_steps.map_or("final".to_string(), |s| format!("{s} (final)"));
+            md.push_str(&format!("| {env} | {last} | {} |\n", finals.join(" | ")));
         }
         let (done, planned) = self.progress();
         md.push_str(&format!(
-            "\nSuccess rate (%), mean ± sample std over {} seed{} [95% bootstrap interval over seeds and episodes], \
+            "{}Success rate (%), mean ± sample std over {} seed{} [95% bootstrap interval over seeds and episodes], \
              preset `{}`; {done}/{planned} cells finished. `(n/{})`: only n seeds finished; {MISSING}: none.\n",
+            "\n",
             self.seeds.len(),
             if self.seeds.len() == 1 { "" } else { "s" },
             self.preset,
