@@ -3,14 +3,14 @@
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Subcommand};
 
 mod commands;
 
 // Linked so its agents register themselves with the plugin interface.
 use waymark_agents as _;
 
-#[derive(Parser)]
+#[derive(clap::Parser)]
 #[command(name = "waymark", version, about = "Offline goal-conditioned navigation benchmark")]
 struct Cli {
     /// Register the mazes of this maze file (repeatable); `WAYMARK_MAZES` names a directory of them.
@@ -58,6 +58,12 @@ enum Command {
     },
 }
 
+/// Lets every command take `--seed -1` or `--noise -0.5` as a value (to reject it with the
+/// option's own message) instead of reading it as an unknown flag.
+fn with_negative_numbers(command: clap::Command) -> clap::Command {
+    command.allow_negative_numbers(true).mut_subcommands(with_negative_numbers)
+}
+
 fn main() -> ExitCode {
     // Output piped into `head` and the like: end quietly when the reader goes away, as Unix
     // tools do, instead of panicking in `println!` (Rust ignores SIGPIPE by default).
@@ -66,7 +72,10 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-    let cli = Cli::parse();
+    let cli = match Cli::from_arg_matches(&with_negative_numbers(Cli::command()).get_matches()) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
     let result = waymark_registry::Registry::load(&cli.maze_file).map_err(anyhow::Error::from).and_then(|registry| match cli.command {
         Command::Envs { command } => commands::envs::run(command, &registry),
         Command::Maze { command } => commands::maze::run(command, &registry),

@@ -146,21 +146,38 @@ pub struct Restored {
 }
 
 /// The agent of `run` with the state of its last checkpoint (or of the checkpoint of `at`),
-/// and where that checkpoint stands.
+/// and where that checkpoint stands. A newest checkpoint that is damaged (a failing disk, a
+/// write cut short outside waymark) gives way to the older one kept for that case, with a
+/// warning on stderr.
 pub fn load_agent(run: &RunFile, dir: &Path, ctx: &AgentContext, at: Option<u64>) -> Result<(Box<dyn Agent>, Restored)> {
-    let mut agent = run.agent.build(ctx)?;
     let steps = checkpoints(dir)?;
-    let step = match at {
-        Some(step) if steps.contains(&step) => step,
+    let candidates: Vec<u64> = match at {
+        Some(step) if steps.contains(&step) => vec![step],
         Some(step) => bail!("{} has no checkpoint of step {step} (it has {steps:?}; the preset's eval_at steps are kept)", dir.display()),
-        None => match steps.last() {
-            Some(&step) => step,
-            None => return Ok((agent, Restored::default())),
-        },
+        None => steps.iter().rev().copied().collect(),
     };
-    let (tensors, meta) = checkpoint::load(&checkpoint_path(dir, step))?;
+    let Some((&newest, older)) = candidates.split_first() else {
+        return Ok((run.agent.build(ctx)?, Restored::default()));
+    };
+    let first = restore(run, dir, ctx, newest);
+    match (first, older.first()) {
+        (Ok(loaded), _) => Ok(loaded),
+        (Err(e), Some(&previous)) => {
+            let loaded = restore(run, dir, ctx, previous).map_err(|_| e)?;
+            eprintln!("warning: {} is damaged; using step {previous} instead", checkpoint_path(dir, newest).display());
+            Ok(loaded)
+        }
+        (Err(e), None) => Err(e),
+    }
+}
+
+/// The agent of `run` restored from the checkpoint of `step`.
+fn restore(run: &RunFile, dir: &Path, ctx: &AgentContext, step: u64) -> Result<(Box<dyn Agent>, Restored)> {
+    let mut agent = run.agent.build(ctx)?;
+    let path = checkpoint_path(dir, step);
+    let (tensors, meta) = checkpoint::load(&path)?;
     agent.load_state(&tensors).with_context(|| format!("restoring checkpoint step {step} of {}", dir.display()))?;
-    let stored: u64 = meta.get("step").and_then(|s| s.parse().ok()).context("checkpoint without a step")?;
+    let stored: u64 = meta.get("step").and_then(|s| s.parse().ok()).with_context(|| format!("{} has no step", path.display()))?;
     ensure!(stored == step, "checkpoint file step-{step} says it is step {stored}");
     let seconds = match meta.get("seconds") {
         Some(s) => {

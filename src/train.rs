@@ -11,10 +11,10 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
-use waymark_base::atomic::write_atomic;
+use waymark_base::atomic::{remove_stale_temps, write_atomic};
 use waymark_base::rng::{derive_seed, rng_from_seed};
-use waymark_datasets::npz::val_path;
-use waymark_datasets::read_npz_with_val;
+use waymark_datasets::check::ensure_fits;
+use waymark_datasets::read_with_validation;
 use waymark_learn::agent::{config_from_json, config_with_overrides, default_config};
 use waymark_learn::preset::{apply_maze_settings, apply_preset_settings};
 use waymark_learn::{AgentConfig, GoalBatch, GoalSampler, Preset};
@@ -171,10 +171,17 @@ fn truncate_metrics(path: &Path, step: Option<u64>) -> Result<Vec<MetricsRow>> {
 pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Result<TrainReport> {
     let run = prepare_run(req, registry, show_progress)?;
     let dir = req.out.as_path();
-    let (train_data, val_data) =
-        read_npz_with_val(&run.dataset).with_context(|| format!("loading {} (and {})", run.dataset.display(), val_path(&run.dataset).display()))?;
-    let val_data = val_data.with_context(|| format!("{} has no -val twin for the validation loss", run.dataset.display()))?;
+    // Files of a killed earlier call that never got their final names.
+    for folder in [dir.to_path_buf(), dir.join("checkpoints")] {
+        remove_stale_temps(&folder)?;
+    }
+    let (train_data, val_data, split) = read_with_validation(&run.dataset).with_context(|| format!("loading {}", run.dataset.display()))?;
+    if split && show_progress {
+        eprintln!("{} has no -val twin: its last tenth of trajectories gives the validation loss", run.dataset.display());
+    }
     let spec = run.env_spec(registry)?;
+    ensure_fits(&run.dataset, &train_data, &spec.config)?;
+    ensure_fits(&run.dataset, &val_data, &spec.config)?;
     let ctx = agent_context(train_data.obs_dim(), train_data.action_dim(), &spec.config.maze.grid, run.seed);
     let resumed = !checkpoints(dir)?.is_empty();
     let (mut agent, restored) = load_agent(&run, dir, &ctx, None)?;

@@ -57,9 +57,14 @@ fn train_then_eval_with_recordings() {
     // The same --out with other settings is refused rather than mixed.
     let err = stderr(&waymark(&tmp.0, &["train", "gcbc", "--env", "antmaze-medium-diverse-v0", "--preset", "smoke", "--seed", "1", "--out", run_s]));
     assert!(err.contains("holds a different run"), "{err}");
-    // A corrupt checkpoint is named.
+    // A damaged newest checkpoint gives way to the older one kept for that case, with a
+    // warning naming it; with both damaged, the error names the newest.
     let ckpt = run.join("checkpoints/step-000000300.safetensors");
     std::fs::write(&ckpt, b"not a checkpoint").unwrap();
+    let out = waymark(&tmp.0, &["eval", run_s, "--episodes", "1", "--json"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("step-000000300.safetensors is damaged; using step 200"));
+    assert_eq!(json(&out)["checkpoint_step"], 200);
+    std::fs::write(run.join("checkpoints/step-000000200.safetensors"), b"also not one").unwrap();
     let err = stderr(&waymark(&tmp.0, &["eval", run_s]));
     assert!(err.contains("step-000000300.safetensors"), "{err}");
 }

@@ -70,6 +70,9 @@ pub fn collect_or_reuse(
     force: bool,
     on_episode: &(dyn Fn() + Sync),
 ) -> Result<Option<CollectStats>, DatasetError> {
+    if let Some(dir) = path.parent() {
+        waymark_base::atomic::remove_stale_temps(dir).map_err(|e| DatasetError::file(dir, format!("cannot clean up old temporary files: {e}")))?;
+    }
     if !force && is_reusable(path, env_id, env, settings) {
         return Ok(None);
     }

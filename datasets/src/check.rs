@@ -66,9 +66,26 @@ pub fn validate(d: &Dataset, env: Option<&MazeEnvConfig>) -> Result<CheckReport,
     Ok(CheckReport { checks })
 }
 
-/// An error naming `path` unless the dataset's observation and action sizes are those of the
-/// env `config` describes: the check every consumer of a dataset makes before using it.
+/// An error naming `path` unless the dataset fits the env `config` describes: the check every
+/// consumer of a dataset makes before using it. Its observation and action sizes must be the
+/// env's, its actions inside the action space [-1, 1], and a file that names its env (a
+/// waymark file) must come from the same robot and maze.
 pub fn ensure_fits(path: &std::path::Path, d: &Dataset, config: &MazeEnvConfig) -> Result<(), DatasetError> {
+    if let Some(meta) = &d.metadata
+        && (meta.env.robot != config.robot || meta.env.maze.name != config.maze.name)
+    {
+        return Err(DatasetError::file(
+            path,
+            format!(
+                "was collected with the {} in the {} maze ({}), not the {} in the {} maze: use the env id of the data",
+                meta.env.robot.name(),
+                meta.env.maze.name,
+                meta.env_id,
+                config.robot.name(),
+                config.maze.name
+            ),
+        ));
+    }
     let (obs, act) = (config.robot.obs_dim(), config.robot.action_dim());
     if d.obs_dim() != obs || d.action_dim() != act {
         return Err(DatasetError::file(
@@ -79,6 +96,18 @@ pub fn ensure_fits(path: &std::path::Path, d: &Dataset, config: &MazeEnvConfig) 
                 d.action_dim(),
                 config.maze.name,
                 config.robot.name()
+            ),
+        ));
+    }
+    let actions = d.actions().data();
+    if let Some(first) = actions.iter().position(|a| !(-1.0..=1.0).contains(a)) {
+        let outside = actions.iter().filter(|a| !(-1.0..=1.0).contains(*a)).count();
+        return Err(DatasetError::file(
+            path,
+            format!(
+                "has {outside} action values outside the action space [-1, 1], the first {} in row {}: rescale or clip the actions",
+                actions[first],
+                first / d.action_dim()
             ),
         ));
     }

@@ -97,6 +97,10 @@ mod tests {
         assert_eq!(d.observations().row(1)[0], 29.0 * 0.01);
         assert_eq!(d.qpos().unwrap().cols(), 15);
         assert_eq!(d.goals().unwrap().row(9), &[3.0, 3.0]);
+        // Training reads it as it is: with no -val twin, the last trajectory validates.
+        let (train, val, split) = crate::read_with_validation(&path).unwrap();
+        assert!(split);
+        assert_eq!((train.rows(), val.rows(), val.observations().row(0)[0]), (7, 3, (7 * 29) as f32 * 0.01));
 
         std::fs::write(&path, b"not hdf5").unwrap();
         let e = read_d4rl_hdf5(&path).unwrap_err().to_string();

@@ -161,6 +161,30 @@ impl Dataset {
         Ok(Dataset { observations, actions, qpos, qvel, goals, final_row, transition_rows, trajectories, metadata })
     }
 
+    /// The dataset cut in two before trajectory `at`: its first `at` trajectories, and the
+    /// rest. `None` unless both parts hold at least one trajectory.
+    pub fn split_at_trajectory(&self, at: usize) -> Option<(Dataset, Dataset)> {
+        let start = self.trajectories().nth(at)?.start;
+        if at == 0 {
+            return None;
+        }
+        let rows = |m: &Matrix, range: std::ops::Range<usize>| {
+            Matrix::new(range.len(), m.cols(), m.data()[range.start * m.cols()..range.end * m.cols()].to_vec()).expect("a row range of a matrix")
+        };
+        let part = |range: std::ops::Range<usize>| {
+            let parts = DatasetParts {
+                observations: rows(&self.observations, range.clone()),
+                actions: rows(&self.actions, range.clone()),
+                qpos: self.qpos.as_ref().map(|m| rows(m, range.clone())),
+                qvel: self.qvel.as_ref().map(|m| rows(m, range.clone())),
+                goals: self.goals.as_ref().map(|m| rows(m, range.clone())),
+                trajectory_end: range.clone().map(|i| self.is_trajectory_end(i)).collect(),
+            };
+            Dataset::new(parts, self.metadata.clone()).expect("a part of a valid dataset is valid")
+        };
+        Some((part(0..start), part(start..self.rows())))
+    }
+
     /// Number of stored rows.
     pub fn rows(&self) -> usize {
         self.observations.rows()
@@ -266,6 +290,15 @@ pub(crate) mod tests {
             ..DatasetParts::default()
         };
         Dataset::new(parts, None).unwrap()
+    }
+
+    #[test]
+    fn a_split_keeps_whole_trajectories_on_each_side() {
+        let d = synthetic(&[3, 4, 5]);
+        let (a, b) = d.split_at_trajectory(2).unwrap();
+        assert_eq!((a.rows(), a.num_trajectories(), b.rows(), b.num_trajectories()), (7, 2, 5, 1));
+        assert_eq!(b.observations().row(0), d.observations().row(7));
+        assert!(d.split_at_trajectory(0).is_none() && d.split_at_trajectory(3).is_none());
     }
 
     #[test]

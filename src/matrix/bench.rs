@@ -43,7 +43,14 @@ pub fn run_bench(opts: &BenchOptions, registry: &Registry, log: &(dyn Fn(&str) +
     if opts.jobs == 0 {
         bail!("--jobs 0: give the number of runs to train at once, at least 1");
     }
+    // Everything the plan names is checked before its file is written, so a typo leaves the
+    // out dir as it was.
+    Preset::load(&plan.preset).map_err(anyhow::Error::msg)?;
+    for agent in &plan.agents {
+        crate::train::agent_config(agent)?;
+    }
     plan.save_or_check(opts.out)?;
+    waymark_base::atomic::remove_stale_temps(&opts.out.join(CELLS_DIR))?;
     if opts.jobs > 1 {
         run_jobs(opts, registry, log)?;
     } else {
