@@ -29,3 +29,33 @@ pub fn standard_normal(rng: &mut (impl Rng + ?Sized)) -> f64 {
 pub fn uniform(rng: &mut (impl Rng + ?Sized), low: f64, high: f64) -> f64 {
     low + (high - low) * rng.random::<f64>()
 }
+
+/// `count` corrupted copies of `original`, for the tests that throw hostile files at parsers:
+/// each copy has one to four mutations (a byte flipped or set to 0x00/0xff/a digit, a byte
+/// inserted or deleted, a run duplicated, or the copy truncated), drawn from `seed`.
+pub fn mutations(original: &[u8], count: usize, seed: u64) -> Vec<Vec<u8>> {
+    let mut rng = rng_from_seed(seed);
+    (0..count)
+        .map(|_| {
+            let mut bytes = original.to_vec();
+            for _ in 0..rng.random_range(1..=4) {
+                let at = if bytes.is_empty() { 0 } else { rng.random_range(0..bytes.len()) };
+                match rng.random_range(0..6) {
+                    0 if !bytes.is_empty() => bytes[at] ^= 1 << rng.random_range(0..8),
+                    1 if !bytes.is_empty() => bytes[at] = [0x00, 0xff, b'9', b'"', b'\n'][rng.random_range(0..5)],
+                    2 => bytes.insert(at, rng.random()),
+                    3 if !bytes.is_empty() => {
+                        bytes.remove(at);
+                    }
+                    4 if !bytes.is_empty() => {
+                        let end = (at + rng.random_range(1..64)).min(bytes.len());
+                        let run = bytes[at..end].to_vec();
+                        bytes.splice(at..at, run);
+                    }
+                    _ => bytes.truncate(at),
+                }
+            }
+            bytes
+        })
+        .collect()
+}

@@ -247,4 +247,31 @@ mod tests {
         assert!(e.contains("d.npz") && e.contains("observations"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    /// Mutated `.npz` files (headers, zip directory, payloads) give an error or a dataset,
+    /// never a panic or an allocation beyond the file (the chunked reader), within a hang guard.
+    #[test]
+    fn hostile_npz_files_give_errors_never_panics() {
+        let started = std::time::Instant::now();
+        let dir = temp_dir("hostile");
+        let good = dir.join("good.npz");
+        write_npz(&good, &synthetic(&[5, 7])).unwrap();
+        let original = std::fs::read(&good).unwrap();
+        let path = dir.join("mutated.npz");
+        let mut errors = 0;
+        for bytes in waymark_base::rng::mutations(&original, 300, 3) {
+            std::fs::write(&path, &bytes).unwrap();
+            match std::panic::catch_unwind(|| read_npz(&path)) {
+                Ok(Ok(d)) => assert!(d.rows() > 0),
+                Ok(Err(e)) => {
+                    assert!(e.to_string().contains("mutated.npz"), "{e}");
+                    errors += 1;
+                }
+                Err(_) => panic!("reading panicked on a mutation of {}", good.display()),
+            }
+        }
+        assert!(errors > 0);
+        assert!(started.elapsed().as_secs() < 120, "hang guard: {:?}", started.elapsed());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -88,6 +88,16 @@ pub struct MazeGrid {
     goal: CellIdx,
 }
 
+/// The most rows or columns a grid may have: 200 x 200 cells are 800 x 800 m, fifty times
+/// AntMaze-Ultra's area, and keep every BFS over the grid within milliseconds.
+pub const MAX_GRID_SIDE: usize = 200;
+/// The longest episode a maze file may ask for (D4RL's largest mazes use 1000 steps, OGBench's
+/// giant ones 4000).
+pub const MAX_EPISODE_STEPS: usize = 100_000;
+/// The largest success radius a maze file may ask for: half a cell, beyond which a goal counts
+/// as reached from the next cell.
+pub const MAX_SUCCESS_RADIUS: f64 = CELL_SIZE / 2.0;
+
 impl MazeGrid {
     /// Parses an ASCII grid. `first_line` and `first_column` are where the grid text starts in its
     /// file (1-based), so errors point at the right place.
@@ -106,6 +116,16 @@ impl MazeGrid {
         }
         let rows_text = &lines[skip..end];
         let cols = rows_text[0].chars().count();
+        if rows_text.len() > MAX_GRID_SIDE || cols > MAX_GRID_SIDE {
+            return Err(at(
+                skip,
+                0,
+                format!(
+                    "the grid is {} x {cols} cells; at most {MAX_GRID_SIDE} x {MAX_GRID_SIDE} are allowed (D4RL's largest is 12 x 16)",
+                    rows_text.len()
+                ),
+            ));
+        }
         let mut cells = Vec::with_capacity(rows_text.len() * cols);
         let (mut starts, mut goals) = (Vec::new(), Vec::new());
         for (r, line) in rows_text.iter().enumerate() {
@@ -255,9 +275,55 @@ impl MazeGrid {
         self.distance_map(a).get(b)
     }
 
-    /// The longest shortest path between any two free cells.
+    /// The longest shortest path between any two free cells, exactly, by iFUB (Crescenzi et
+    /// al. 2013): BFS from a central cell `u` sorts the cells into levels; the cells of the
+    /// outermost levels get their eccentricity computed until the best found exceeds what any
+    /// two cells nearer `u` can be apart (twice their level). On mazes this takes a few BFS
+    /// instead of one per free cell (an open 300 x 300 room: seconds became milliseconds).
     pub fn diameter(&self) -> u32 {
-        self.free_cells().map(|c| self.distance_map(c).dist.iter().flatten().copied().max().unwrap_or(0)).max().unwrap_or(0)
+        let Some(any) = self.free_cells().next() else { return 0 };
+        let farthest = |dist: &[Option<u32>]| -> (usize, u32) {
+            dist.iter().enumerate().filter_map(|(k, d)| d.map(|d| (k, d))).max_by_key(|&(k, d)| (d, std::cmp::Reverse(k))).unwrap_or((0, 0))
+        };
+        let cell = |k: usize| (k / self.cols, k % self.cols);
+        // Sweeps from four far cells (r1 far from any cell, r2 farthest from r1, r3 farthest
+        // from the cell most central to those two, r4 farthest from r3); u is the cell whose
+        // farthest of the four is nearest: a centre, so the levels are few. On a grid several
+        // shortest paths cross, and a midpoint of one sweep alone can be a far corner.
+        let (r1, _) = farthest(&self.bfs_distances(any));
+        let from_r1 = self.bfs_distances(cell(r1));
+        let (r2, d12) = farthest(&from_r1);
+        let from_r2 = self.bfs_distances(cell(r2));
+        let central = |maps: &[&Vec<Option<u32>>]| -> usize {
+            (0..self.cells.len())
+                .filter_map(|k| maps.iter().map(|m| m[k]).collect::<Option<Vec<u32>>>().map(|d| (k, d.into_iter().max().unwrap_or(0))))
+                .min_by_key(|&(k, d)| (d, k))
+                .map_or(r1, |(k, _)| k)
+        };
+        let (r3, _) = farthest(&self.bfs_distances(cell(central(&[&from_r1, &from_r2]))));
+        let from_r3 = self.bfs_distances(cell(r3));
+        let (r4, d34) = farthest(&from_r3);
+        let from_r4 = self.bfs_distances(cell(r4));
+        let u = central(&[&from_r1, &from_r2, &from_r3, &from_r4]);
+        let from_u = self.bfs_distances(cell(u));
+        let (_, ecc_u) = farthest(&from_u);
+        let mut levels: Vec<Vec<usize>> = vec![Vec::new(); ecc_u as usize + 1];
+        for (k, d) in from_u.iter().enumerate() {
+            if let Some(d) = d {
+                levels[*d as usize].push(k);
+            }
+        }
+        let mut best = d12.max(d34).max(ecc_u);
+        for level in (1..=ecc_u).rev() {
+            // The pairs not yet seen both lie within `level` of u: at most 2 level apart.
+            if best >= 2 * level {
+                break;
+            }
+            for &k in &levels[level as usize] {
+                best = best.max(farthest(&self.bfs_distances(cell(k))).1);
+            }
+        }
+        best
     }
 
     /// The grid as text, row 0 first (the maze-file layout).
@@ -388,18 +454,16 @@ mod grid_text {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawMazeFile {
-    name: String,
-    #[serde(default = "default_episode_steps")]
-    episode_steps: usize,
-    success_radius: Option<f64>,
+    name: toml::Spanned<String>,
+    episode_steps: Option<toml::Spanned<usize>>,
+    success_radius: Option<toml::Spanned<f64>>,
     #[serde(default)]
     eval_goal_in_play_goals: bool,
     grid: toml::Spanned<String>,
 }
 
-fn default_episode_steps() -> usize {
-    1000
-}
+/// Episode steps when a maze file names none (D4RL's AntMaze).
+const DEFAULT_EPISODE_STEPS: usize = 1000;
 
 /// 1-based (line, column) of byte offset `pos` in `text`.
 fn line_col(text: &str, pos: usize) -> (usize, usize) {
@@ -416,18 +480,17 @@ impl MazeFile {
             let (line, column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
             MazeError { line, column, message: e.message().to_string() }
         })?;
-        let name_at = || {
-            let pos = text.find("name").unwrap_or(0);
-            let (line, column) = line_col(text, pos);
-            (line, column)
+        // Errors about a value point at the value itself.
+        let error_at = |span: std::ops::Range<usize>, message: String| {
+            let (line, column) = line_col(text, span.start);
+            MazeError { line, column, message }
         };
-        if raw.name.is_empty() || !raw.name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_') {
-            let (line, column) = name_at();
-            return Err(MazeError {
-                line,
-                column,
-                message: format!("name {:?} must be non-empty lowercase letters, digits or '_' (it becomes part of env ids)", raw.name),
-            });
+        let name = raw.name.get_ref();
+        if name.is_empty() || !name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_') {
+            return Err(error_at(
+                raw.name.span(),
+                format!("name {name:?} must be non-empty lowercase letters, digits or '_' (it becomes part of env ids)"),
+            ));
         }
         let span = raw.grid.span();
         // The value starts at the opening quotes; TOML drops a newline right after `"""`.
@@ -441,22 +504,23 @@ impl MazeFile {
         }
         let (line, column) = line_col(text, content_start);
         let grid = MazeGrid::parse(raw.grid.get_ref(), line, column)?;
-        let setting_error = |key: &str, message: String| {
-            let (line, column) = line_col(text, text.find(key).unwrap_or(0));
-            MazeError { line, column, message }
-        };
-        if raw.episode_steps == 0 {
-            return Err(setting_error("episode_steps", "episode_steps must be at least 1".into()));
-        }
-        if let Some(r) = raw.success_radius
-            && !(r.is_finite() && r > 0.0)
+        if let Some(steps) = &raw.episode_steps
+            && !(1..=MAX_EPISODE_STEPS).contains(steps.get_ref())
         {
-            return Err(setting_error("success_radius", format!("success_radius must be a positive number of metres, got {r}")));
+            return Err(error_at(steps.span(), format!("episode_steps must be between 1 and {MAX_EPISODE_STEPS}, got {}", steps.get_ref())));
+        }
+        if let Some(r) = &raw.success_radius
+            && !(r.get_ref().is_finite() && *r.get_ref() > 0.0 && *r.get_ref() <= MAX_SUCCESS_RADIUS)
+        {
+            return Err(error_at(
+                r.span(),
+                format!("success_radius must be a positive number of metres up to {MAX_SUCCESS_RADIUS} (half a cell), got {}", r.get_ref()),
+            ));
         }
         Ok(MazeFile {
-            name: raw.name,
-            episode_steps: raw.episode_steps,
-            success_radius: raw.success_radius,
+            name: raw.name.into_inner(),
+            episode_steps: raw.episode_steps.map_or(DEFAULT_EPISODE_STEPS, toml::Spanned::into_inner),
+            success_radius: raw.success_radius.map(toml::Spanned::into_inner),
             eval_goal_in_play_goals: raw.eval_goal_in_play_goals,
             grid,
         })
@@ -590,6 +654,108 @@ mod tests {
 
         let e = MazeFile::parse("name = \"t\"\nsuccess_radius = -1.0\ngrid = \"\"\"\n####\n#SG#\n####\n\"\"\"\n").unwrap_err();
         assert_eq!(e.line, 2, "{e}");
+    }
+
+    #[test]
+    fn setting_errors_point_at_the_value_and_values_are_bounded() {
+        // A comment that mentions the key comes first; the error points at the value.
+        let file = |settings: &str| format!("# name, episode_steps and success_radius below\n{settings}\ngrid = \"\"\"\n####\n#SG#\n####\n\"\"\"\n");
+        for (settings, line, column, says) in [
+            ("name = \"Bad\"", 2, 8, "lowercase"),
+            ("name = \"t\"\nepisode_steps = 0", 3, 17, "between 1 and"),
+            ("name = \"t\"\nepisode_steps = 100000000", 3, 17, "between 1 and"),
+            ("name = \"t\"\nsuccess_radius = 50.0", 3, 18, "half a cell"),
+        ] {
+            let e = MazeFile::parse(&file(settings)).unwrap_err();
+            assert_eq!((e.line, e.column), (line, column), "{settings}: {e}");
+            assert!(e.message.contains(says), "{settings}: {e}");
+        }
+        assert_eq!(MazeFile::parse(&file("name = \"t\"\nsuccess_radius = 2.0")).unwrap().success_radius, Some(2.0));
+        // Grids beyond 200 x 200 cells are refused before any BFS runs.
+        let wide = format!("{}\n#S{}G#\n{}\n", "#".repeat(300), ".".repeat(296), "#".repeat(300));
+        assert!(maze(&wide).unwrap_err().message.contains("at most 200 x 200"));
+    }
+
+    /// Mutated maze files (flipped, inserted, deleted, duplicated and truncated bytes) give an
+    /// error or a maze, never a panic; the whole batch within a hang guard.
+    #[test]
+    fn hostile_maze_files_give_errors_never_panics() {
+        let started = std::time::Instant::now();
+        let mut sources: Vec<String> = BUILTIN_MAZES.iter().map(|(_, text)| text.to_string()).collect();
+        sources.push("name = \"t\"\nepisode_steps = 500\nsuccess_radius = 0.5\neval_goal_in_play_goals = true\ngrid = \"\"\"\n#####\n#S.g#\n#..G#\n#####\n\"\"\"\n".into());
+        let (mut errors, mut parsed) = (0, 0);
+        for (k, source) in sources.iter().enumerate() {
+            for bytes in waymark_base::rng::mutations(source.as_bytes(), 400, k as u64) {
+                let text = String::from_utf8_lossy(&bytes).into_owned();
+                match std::panic::catch_unwind(|| MazeFile::parse(&text).map(|m| m.grid.diameter())) {
+                    Ok(Ok(_)) => parsed += 1,
+                    Ok(Err(e)) => {
+                        assert!(e.line >= 1 && e.column >= 1 && !e.message.is_empty(), "{e:?}");
+                        errors += 1;
+                    }
+                    Err(_) => panic!("parsing panicked on:\n{text}"),
+                }
+            }
+        }
+        assert!(errors > 0 && parsed > 0, "{errors} errors, {parsed} parsed");
+        assert!(started.elapsed().as_secs() < 120, "hang guard: {:?}", started.elapsed());
+    }
+
+    /// The diameter by one BFS per free cell: what iFUB must equal.
+    fn brute_force_diameter(g: &MazeGrid) -> u32 {
+        g.free_cells().map(|c| g.distance_map(c).dist.iter().flatten().copied().max().unwrap_or(0)).max().unwrap_or(0)
+    }
+
+    #[test]
+    fn the_diameter_is_exact_on_built_in_and_random_mazes() {
+        for (name, _) in BUILTIN_MAZES {
+            let g = builtin_maze(name).unwrap().grid;
+            assert_eq!(g.diameter(), brute_force_diameter(&g), "{name}");
+        }
+        // Random rooms with random walls (the connected ones): open spaces, corridors, cycles.
+        let mut rng = waymark_base::rng::rng_from_seed(11);
+        let mut tested = 0;
+        while tested < 60 {
+            use rand::RngExt;
+            let (rows, cols) = (rng.random_range(4..14), rng.random_range(4..14));
+            let density = rng.random_range(0.0..0.4);
+            let mut text = String::new();
+            for i in 0..rows {
+                for j in 0..cols {
+                    let border = i == 0 || j == 0 || i + 1 == rows || j + 1 == cols;
+                    text.push(match (i, j) {
+                        _ if border => '#',
+                        (1, 1) => 'S',
+                        _ if (i, j) == (rows - 2, cols - 2) => 'G',
+                        _ if rng.random::<f64>() < density => '#',
+                        _ => '.',
+                    });
+                }
+                text.push('\n');
+            }
+            let Ok(g) = MazeGrid::parse(&text, 1, 1) else { continue };
+            assert_eq!(g.diameter(), brute_force_diameter(&g), "{text}");
+            tested += 1;
+        }
+        // An open 198 x 198 room: a few BFS, not 39 204 of them.
+        let side = 200;
+        let mut room = format!("{}\n", "#".repeat(side));
+        for i in 1..side - 1 {
+            let inner: String = (1..side - 1)
+                .map(|j| {
+                    if (i, j) == (1, 1) {
+                        'S'
+                    } else if (i, j) == (side - 2, side - 2) {
+                        'G'
+                    } else {
+                        '.'
+                    }
+                })
+                .collect();
+            room += &format!("#{inner}#\n");
+        }
+        room += &"#".repeat(side);
+        assert_eq!(maze(&room).unwrap().grid.diameter(), 2 * (side as u32 - 3));
     }
 
     #[test]

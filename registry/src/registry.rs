@@ -142,9 +142,30 @@ pub struct Registry {
     mazes: Vec<RegisteredMaze>,
 }
 
+/// The largest maze file read: a 200 x 200 grid (the largest allowed) takes 40 kB.
+const MAX_MAZE_FILE_BYTES: u64 = 1 << 20;
+
 /// Reads and validates one maze file; errors name the file (and the line and column).
 pub fn read_maze_file(path: &Path) -> Result<MazeFile, RegistryError> {
-    let text = std::fs::read_to_string(path).map_err(|error| RegistryError::ReadMazeFile { path: path.to_path_buf(), error })?;
+    let read_error = |error| RegistryError::ReadMazeFile { path: path.to_path_buf(), error };
+    let maze_error = |line, column, message| RegistryError::MazeFile { path: path.to_path_buf(), error: MazeError { line, column, message } };
+    let size = std::fs::metadata(path).map_err(read_error)?.len();
+    if size > MAX_MAZE_FILE_BYTES {
+        return Err(maze_error(
+            1,
+            1,
+            format!("the file has {size} bytes; maze files are at most {MAX_MAZE_FILE_BYTES} (a 200 x 200 grid takes 40 kB)"),
+        ));
+    }
+    let bytes = std::fs::read(path).map_err(read_error)?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        let valid = std::str::from_utf8(valid).expect("the prefix is valid");
+        let line = valid.matches('\n').count() + 1;
+        let column = valid.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+        let byte = e.as_bytes()[valid.len()];
+        maze_error(line, column, format!("byte 0x{byte:02x} is not UTF-8 text: maze files are UTF-8 (ASCII grids)"))
+    })?;
     MazeFile::parse(&text).map_err(|error| RegistryError::MazeFile { path: path.to_path_buf(), error })
 }
 
@@ -404,6 +425,19 @@ mod tests {
         for id in ["antmaze-corridor-play-v0", "random-antmaze-loop-v0", "pointmaze-corridor-v0"] {
             assert!(registry.spec(id).is_ok(), "{id}");
         }
+    }
+
+    #[test]
+    fn files_that_are_not_utf8_or_too_large_are_named_with_a_place() {
+        let dir = TempDir::new("bytes");
+        let path = dir.0.join("latin1.toml");
+        std::fs::write(&path, b"name = \"t\"\n# caf\xe9\ngrid = \"#\"\n").unwrap();
+        let e = read_maze_file(&path).unwrap_err();
+        assert_eq!(e.position(), Some((2, 6)), "{e}");
+        assert!(e.to_string().contains("latin1.toml") && e.to_string().contains("0xe9 is not UTF-8"), "{e}");
+        let big = dir.0.join("big.toml");
+        std::fs::write(&big, vec![b'#'; (MAX_MAZE_FILE_BYTES + 1) as usize]).unwrap();
+        assert!(read_maze_file(&big).unwrap_err().to_string().contains("at most"));
     }
 
     #[test]

@@ -73,4 +73,22 @@ mod tests {
         assert!(save(&path, &[("w".into(), t.clone()), ("w".into(), t)], &meta).is_err());
         std::fs::remove_dir_all(dir).unwrap();
     }
+
+    /// Mutated checkpoint files give an error or tensors, never a panic.
+    #[test]
+    fn hostile_checkpoints_give_errors_never_panics() {
+        let dir = std::env::temp_dir().join(format!("waymark-ckpt-hostile-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("good.safetensors");
+        let t = crate::nn::tensor(vec![1.0, 2.0, 3.0, 4.0], (2, 2)).unwrap();
+        save(&good, &[("a".to_string(), t.clone()), ("b".to_string(), t)], &HashMap::from([("step".to_string(), "3".to_string())])).unwrap();
+        let path = dir.join("mutated.safetensors");
+        for bytes in waymark_base::rng::mutations(&std::fs::read(&good).unwrap(), 300, 5) {
+            std::fs::write(&path, &bytes).unwrap();
+            if let Err(e) = std::panic::catch_unwind(|| load(&path).map(|_| ())).expect("loading must not panic") {
+                assert!(e.to_string().contains("mutated.safetensors"), "{e}");
+            }
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
