@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use waymark_base::atomic::write_atomic;
 use waymark_base::rng::derive_seed;
 use waymark_datasets::cache::{cached_path, collect_or_reuse, data_dir};
-use waymark_datasets::collect::{COLLECTOR_VERSION, CollectSettings, D4RL_ACTION_NOISE};
+use waymark_datasets::settings::{COLLECTOR_VERSION, CollectSettings, D4RL_ACTION_NOISE};
 use waymark_envs::maze::{CELL_SIZE, MazeGrid};
 use waymark_learn::nn::checkpoint;
 use waymark_learn::{Agent, AgentConfig, AgentContext, MazeFacts, Preset};

@@ -9,7 +9,8 @@ use std::time::Instant;
 
 use rand::RngExt;
 use waymark_base::rng::{rng_from_seed, standard_normal};
-use waymark_datasets::collect::{CollectSettings, DatasetKind, collect};
+use waymark_datasets::collect::collect;
+use waymark_datasets::settings::{CollectSettings, DatasetKind};
 use waymark_datasets::{Dataset, DatasetParts, Matrix, read_npz, write_npz};
 use waymark_envs::maze::builtin_maze;
 use waymark_envs::{MazeEnvConfig, Robot, TaskSet};

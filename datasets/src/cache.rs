@@ -6,12 +6,15 @@
 //! `~/.local/share/waymark`.
 
 use std::path::{Path, PathBuf};
+#[cfg(feature = "collect")]
 use std::time::Instant;
 
-use crate::collect::{CollectSettings, collect};
+#[cfg(feature = "collect")]
+use crate::collect::collect;
 use crate::dataset::Metadata;
 use crate::error::DatasetError;
 use crate::npz;
+use crate::settings::CollectSettings;
 
 /// The data directory (see the module docs); an error when no variable names one.
 pub fn data_dir() -> Result<PathBuf, DatasetError> {
@@ -59,6 +62,7 @@ pub struct CollectStats {
     pub steps_per_second: f64,
 }
 
+#[cfg(feature = "collect")]
 /// Collects `settings` for `env_id` into `path` (and its `-val` twin) unless a finished file
 /// with the same env, settings and collector is there already ([`is_reusable`]; `None` then),
 /// or `force`. `on_episode` is called after each collected episode, for progress.

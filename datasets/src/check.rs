@@ -213,8 +213,9 @@ fn check_replay(d: &Dataset, qpos: &Matrix, qvel: &Matrix, env: &mut MazeEnv) ->
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::collect::{CollectSettings, DatasetKind, collect};
+    use crate::collect::collect;
     use crate::dataset::DatasetParts;
+    use crate::settings::{CollectSettings, DatasetKind};
     use waymark_envs::maze::builtin_maze;
     use waymark_envs::{Robot, TaskSet};
 

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 use waymark_envs::MazeEnvConfig;
 
-use crate::collect::CollectSettings;
+use crate::settings::CollectSettings;
 
 /// A row-major `f32` matrix.
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -11,7 +11,9 @@
 //! - [`npy`]: `.npy` arrays.
 
 pub mod cache;
+#[cfg(feature = "collect")]
 pub mod check;
+#[cfg(feature = "collect")]
 pub mod collect;
 #[cfg(feature = "hdf5")]
 pub mod d4rl;
@@ -20,12 +22,15 @@ pub mod error;
 pub mod npy;
 pub mod npz;
 pub mod relabel;
+pub mod settings;
 pub mod summary;
 
-pub use collect::{CollectSettings, DatasetKind, collect};
+#[cfg(feature = "collect")]
+pub use collect::collect;
 pub use dataset::{Dataset, DatasetParts, Matrix, Metadata, Split};
 pub use error::DatasetError;
 pub use npz::{read_npz, read_npz_with_val, write_npz};
+pub use settings::{CollectSettings, DatasetKind};
 
 use std::path::Path;
 

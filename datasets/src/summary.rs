@@ -131,7 +131,8 @@ pub fn heat_map(grid: &MazeGrid, coverage: &Coverage) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::collect::{CollectSettings, DatasetKind, collect};
+    use crate::collect::collect;
+    use crate::settings::{CollectSettings, DatasetKind};
     use waymark_envs::maze::builtin_maze;
     use waymark_envs::{MazeEnvConfig, Robot, TaskSet};
 

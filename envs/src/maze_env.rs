@@ -4,46 +4,16 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use mujoco_rs::prelude::*;
-use serde::{Deserialize, Serialize};
 
+use crate::config::MazeEnvConfig;
 use crate::env::{Env, Info, ResetOptions, Step, clip_action};
 use crate::error::EnvError;
-use crate::maze::{CELL_SIZE, MazeFile, MazeGrid};
-use crate::mjcf::{WallLayout, maze_mjcf};
+use crate::maze::{CELL_SIZE, MazeGrid};
+use crate::mjcf::maze_mjcf;
 use crate::robot::Robot;
 use crate::space::BoxSpace;
 use crate::tasks::{D4RL_GOAL_NOISE, TaskSet};
 use waymark_base::rng::{WaymarkRng, rng_from_seed, standard_normal, uniform};
-
-/// Everything that defines a maze env; serialisable, so a run can rebuild its env.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct MazeEnvConfig {
-    pub maze: MazeFile,
-    pub robot: Robot,
-    pub tasks: TaskSet,
-    /// Time limit in env steps.
-    pub max_episode_steps: usize,
-    /// Success when the torso xy is within this many metres of the goal, judged after the step.
-    pub success_radius: f64,
-    /// Per-cell or merged wall boxes (same walls; merged is faster).
-    #[serde(default)]
-    pub walls: WallLayout,
-}
-
-impl MazeEnvConfig {
-    /// The maze's own episode length and success radius (or the robot's default radius).
-    pub fn new(maze: MazeFile, robot: Robot, tasks: TaskSet) -> MazeEnvConfig {
-        MazeEnvConfig {
-            max_episode_steps: maze.episode_steps,
-            success_radius: maze.success_radius.unwrap_or(robot.default_success_radius()),
-            maze,
-            robot,
-            tasks,
-            walls: WallLayout::default(),
-        }
-    }
-}
 
 /// Reset noise (D4RL `AntEnv.reset_model`): qpos += U(-0.1, 0.1), qvel += 0.1 N(0, 1).
 const RESET_NOISE: f64 = 0.1;
@@ -356,6 +326,7 @@ impl Env for MazeEnv {
 mod tests {
     use super::*;
     use crate::maze::builtin_maze;
+    use crate::mjcf::WallLayout;
 
     #[test]
     fn wall_geoms_are_counted_from_the_model() {

@@ -361,8 +361,8 @@ mod tests {
     use super::*;
     use crate::env::{Env, ResetOptions};
     use crate::maze::{MazeFile, builtin_maze};
-    use crate::maze_env::{MazeEnv, MazeEnvConfig};
     use crate::tasks::TaskSet;
+    use crate::{MazeEnv, MazeEnvConfig};
     use waymark_base::rng::rng_from_seed;
 
     /// A loop: the top corridor is the short way from S to G, the bottom one the long way.

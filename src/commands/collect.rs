@@ -9,8 +9,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use waymark_datasets::cache::{cached_path, collect_or_reuse, data_dir};
-use waymark_datasets::collect::{COLLECTOR_VERSION, CollectSettings, D4RL_ACTION_NOISE, DatasetKind};
 use waymark_datasets::npz::val_path;
+use waymark_datasets::settings::{COLLECTOR_VERSION, CollectSettings, D4RL_ACTION_NOISE, DatasetKind};
 use waymark_registry::Registry;
 
 /// The dataset kinds, as the CLI spells them.

@@ -10,7 +10,7 @@ use serde::Serialize;
 
 use waymark::record::{EpisodeTrace, Recorder, task_counts};
 use waymark_base::rng::{derive_seed, rng_from_seed};
-use waymark_datasets::collect::D4RL_ACTION_NOISE;
+use waymark_datasets::settings::D4RL_ACTION_NOISE;
 use waymark_envs::oracle::{GaitParams, OracleNavigator};
 use waymark_envs::{Env, MazeEnv, ResetOptions};
 use waymark_registry::{EnvSpec, Registry};
