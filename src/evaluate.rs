@@ -19,6 +19,7 @@ use waymark_envs::maze::{CELL_SIZE, MazeGrid};
 use waymark_envs::vector::{AutoresetMode, VectorEnv};
 use waymark_envs::{Env, MazeEnv, ResetOptions};
 use waymark_learn::agent::config_with_overrides;
+use waymark_learn::preset::MAX_EPISODES;
 use waymark_learn::{Agent, RecordingHooks, Rows};
 use waymark_registry::{EnvSpec, Registry};
 
@@ -235,7 +236,7 @@ pub fn evaluate(req: &EvalRequest, registry: &Registry) -> Result<(EvalReport, V
     let step = restored.step;
     ensure!(step > 0, "{} has no checkpoint yet: train it first", req.run.display());
     let episodes = req.episodes.unwrap_or(run.preset.eval_episodes);
-    ensure!(episodes > 0, "--episodes must be at least 1");
+    ensure!((1..=MAX_EPISODES).contains(&episodes), "--episodes must be between 1 and {MAX_EPISODES}, not {episodes}");
     ensure!(req.temperature.is_finite() && req.temperature >= 0.0, "--temperature must be a non-negative number");
     let started = Instant::now();
     let traces = run_episodes(&spec, agent.as_mut(), episodes, req.seed, req.temperature, req.record.is_some())?;

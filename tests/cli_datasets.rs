@@ -60,6 +60,18 @@ fn bad_files_and_arguments_are_clear_errors() {
     assert!(e.contains("bound to play data"), "{e}");
     let e = stderr(&waymark(&tmp.0, &["collect", "antmaze-medium-v0"]));
     assert!(e.contains("--kind"), "{e}");
+    // Values out of bounds, negative ones included (read as values, not as flags).
+    let bad = tmp.0.join("bad.npz");
+    let collect =
+        |extra: &[&str]| stderr(&waymark(&tmp.0, &[&["collect", "pointmaze-medium-navigate-v0", "--out", bad.to_str().unwrap()], extra].concat()));
+    assert!(collect(&["--noise", "-1"]).contains("action noise must be a number from 0 to 2"));
+    assert!(collect(&["--episodes", "100000000"]).contains("at most 20000000"));
+    assert!(stderr(&waymark(&tmp.0, &["rollout", "pointmaze-medium-v0", "--episodes", "0"])).contains("between 1 and 100000"));
+    assert!(
+        stderr(&waymark(&tmp.0, &["train", "gcbc", "--env", "pointmaze-medium-navigate-v0", "--seed", "-1", "--out", "x"]))
+            .contains("invalid value '-1'")
+    );
+    assert!(!bad.exists());
 
     let out = tmp.0.join("p.npz");
     let mut args = vec!["collect", "pointmaze-medium-v0", "--kind", "diverse", "--out", out.to_str().unwrap(), "--json"];

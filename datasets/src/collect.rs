@@ -33,6 +33,11 @@ const D4RL_WAYPOINT_JITTER: f64 = 0.5;
 /// `add_noise_to_goal`); walls start 2 m from the centre, so goals stay inside their cell.
 const GOAL_NOISE: f64 = 1.0;
 
+/// The most rows one collection writes.
+pub const MAX_COLLECTED_ROWS: usize = 20_000_000;
+/// The largest action noise accepted.
+pub const MAX_ACTION_NOISE: f64 = 2.0;
+
 /// The rows of one episode, in the file's layout.
 #[derive(Default)]
 struct EpisodeRows {
@@ -147,8 +152,18 @@ pub fn collect(
     if settings.episodes == 0 || settings.steps == 0 {
         return Err(DatasetError::Invalid("a dataset needs at least one episode of at least one step".into()));
     }
-    if !(settings.noise.is_finite() && settings.noise >= 0.0) {
-        return Err(DatasetError::Invalid(format!("action noise must be a finite number >= 0, not {}", settings.noise)));
+    let rows = (settings.episodes + settings.val_episodes()).saturating_mul(settings.steps.saturating_add(1));
+    if rows > MAX_COLLECTED_ROWS {
+        return Err(DatasetError::Invalid(format!(
+            "{} episodes of {} steps are {rows} rows; at most {MAX_COLLECTED_ROWS} are collected at once (20 times D4RL's 1M; about 5 GiB in memory)",
+            settings.episodes, settings.steps
+        )));
+    }
+    if !(settings.noise.is_finite() && (0.0..=MAX_ACTION_NOISE).contains(&settings.noise)) {
+        return Err(DatasetError::Invalid(format!(
+            "action noise must be a number from 0 to {MAX_ACTION_NOISE} (D4RL: 0.2; beyond, clipping to [-1, 1] leaves little of the expert), not {}",
+            settings.noise
+        )));
     }
     // Fail early, on this thread, if the env cannot be built.
     MazeEnv::new(config.clone())?;

@@ -42,6 +42,13 @@ pub struct Preset {
     pub agents: toml::Table,
 }
 
+/// The most updates a preset may ask for (100 times the paper's).
+pub const MAX_TRAIN_STEPS: u64 = 100_000_000;
+/// The largest batch a preset may ask for.
+pub const MAX_BATCH_SIZE: usize = 65_536;
+/// The most evaluation episodes one evaluation runs (presets, `eval --episodes`).
+pub const MAX_EPISODES: usize = 100_000;
+
 /// Size of the dataset a preset collects.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -101,6 +108,11 @@ impl Preset {
         }
         if self.batch_size == 0 || self.eval_episodes == 0 || self.dataset.episodes == 0 || self.dataset.steps == 0 {
             return Err("batch_size, eval_episodes and the dataset size must be at least 1".into());
+        }
+        if self.train_steps > MAX_TRAIN_STEPS || self.batch_size > MAX_BATCH_SIZE || self.eval_episodes > MAX_EPISODES {
+            return Err(format!(
+                "train_steps, batch_size and eval_episodes are at most {MAX_TRAIN_STEPS}, {MAX_BATCH_SIZE} and {MAX_EPISODES} (the paper: 1000000, 1024, 50)"
+            ));
         }
         if !self.eval_at.windows(2).all(|w| w[0] < w[1]) || self.eval_at.iter().any(|&s| s == 0 || s >= self.train_steps) {
             return Err(format!(

@@ -10,9 +10,11 @@ use serde::Serialize;
 
 use waymark::record::{EpisodeTrace, Recorder, task_counts};
 use waymark_base::rng::{derive_seed, rng_from_seed};
+use waymark_datasets::collect::MAX_ACTION_NOISE;
 use waymark_datasets::settings::D4RL_ACTION_NOISE;
 use waymark_envs::oracle::{GaitParams, OracleNavigator};
 use waymark_envs::{Env, MazeEnv, ResetOptions};
+use waymark_learn::preset::MAX_EPISODES;
 use waymark_registry::{EnvSpec, Registry};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
@@ -85,8 +87,12 @@ struct StepStats {
 }
 
 pub fn run(args: RolloutArgs, registry: &Registry) -> Result<()> {
-    anyhow::ensure!(args.episodes > 0, "--episodes must be at least 1");
-    anyhow::ensure!(args.noise.is_finite() && args.noise >= 0.0, "--noise must be a non-negative number");
+    anyhow::ensure!((1..=MAX_EPISODES).contains(&args.episodes), "--episodes must be between 1 and {MAX_EPISODES}, not {}", args.episodes);
+    anyhow::ensure!(
+        args.noise.is_finite() && (0.0..=MAX_ACTION_NOISE).contains(&args.noise),
+        "--noise must be a number from 0 to {MAX_ACTION_NOISE}, not {}",
+        args.noise
+    );
     let spec = registry.spec(&args.id)?;
     // Build one env up front so a bad spec fails before any worker starts.
     let probe = spec.make().with_context(|| format!("cannot build {}", spec.id))?;
