@@ -2,10 +2,10 @@
 //! evaluate to the numbers that build reported, training from the same seed gives the same
 //! tensors bit for bit, and every committed results table is what its cells say.
 //!
-//! `tests/fixtures/runs-before-layers/` holds three smoke runs (GCBC, HIQL, QPHIL on
-//! `pointmaze-medium-navigate-v0`, seed 0) trained and evaluated by the binary of commit 8319a47,
-//! before the harness moved into the library (issue 21): `run.json`, the final checkpoint and the
-//! `eval.json` that build wrote.
+//! `tests/fixtures/runs-before-layers/` holds five smoke runs (GCBC, GCIVL, GCIQL, HIQL, QPHIL on
+//! `pointmaze-medium-navigate-v0`, seed 0) trained and evaluated by the binary of commit e47dbed,
+//! before the harness moved into the library and the agents' losses were split per network
+//! (issue 21): `run.json`, the final checkpoint and the `eval.json` that build wrote.
 
 mod common;
 
@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use common::{TempDir, json, waymark};
 use waymark::matrix::{Table, load_table};
 
-const AGENTS: [&str; 3] = ["gcbc", "hiql", "qphil"];
+const AGENTS: [&str; 5] = ["gcbc", "gcivl", "gciql", "hiql", "qphil"];
 const FIXTURE_STEP: &str = "step-000000300.safetensors";
 
 fn fixture(agent: &str) -> PathBuf {

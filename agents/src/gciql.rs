@@ -135,37 +135,48 @@ impl Gciql {
         groups
     }
 
-    fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
-        let t = BatchTensors::new(batch)?;
-        let BatchTensors { observations: obs, next_observations: next_obs, value_goals, actor_goals, actions, rewards, masks, .. } = &t;
+    /// The value's expectile loss toward the target critics' min Q.
+    fn value_loss(&self, state_goal: &Tensor, critic_input: &Tensor) -> Result<(Tensor, Metrics), AgentError> {
+        let v = self.value.forward(state_goal)?.squeeze(1)?;
+        let target_q = min_of(&self.critic.target_values(critic_input)?)?;
+        let loss = gciql_value_loss(&v, &target_q, self.config.expectile)?;
+        Ok((loss.clone(), vec![("value/loss".to_string(), scalar_mean(&loss)?), ("value/mean".to_string(), scalar_mean(&v)?)]))
+    }
 
-        let state_goal = Tensor::cat(&[&obs, &value_goals], 1)?;
-        let critic_input = Tensor::cat(&[&state_goal, actions], 1)?;
-        let v = self.value.forward(&state_goal)?.squeeze(1)?;
-        let target_q = min_of(&self.critic.target_values(&critic_input)?)?;
-        let value_loss = gciql_value_loss(&v, &target_q, self.config.expectile)?;
+    /// The double critic's loss toward `r + gamma V(s')`.
+    fn critic_loss(&self, t: &BatchTensors, critic_input: &Tensor) -> Result<(Tensor, Metrics), AgentError> {
+        let next_v = self.value.forward_detached(&Tensor::cat(&[&t.next_observations, &t.value_goals], 1)?)?.squeeze(1)?;
+        let q = self.critic.values(critic_input)?;
+        let loss = gciql_critic_loss(&q, &t.rewards, &t.masks, &next_v, self.config.sampler.discount)?;
+        Ok((loss.clone(), vec![("critic/loss".to_string(), scalar_mean(&loss)?), ("critic/q_mean".to_string(), scalar_mean(&mean_of(&q)?)?)]))
+    }
 
-        let next_v = self.value.forward_detached(&Tensor::cat(&[&next_obs, &value_goals], 1)?)?.squeeze(1)?;
-        let q = self.critic.values(&critic_input)?;
-        let critic_loss = gciql_critic_loss(&q, rewards, masks, &next_v, self.config.sampler.discount)?;
-
-        // DDPG+BC: the critic scores the policy's mean action (gradient into the actor only).
-        let actor_input = Tensor::cat(&[&obs, &actor_goals], 1)?;
+    /// DDPG+BC: the critic scores the policy's mean action (gradient into the actor only).
+    fn actor_loss(&self, t: &BatchTensors) -> Result<(Tensor, Metrics), AgentError> {
+        let actor_input = Tensor::cat(&[&t.observations, &t.actor_goals], 1)?;
         let mean = self.actor.mean(&actor_input)?;
         let policy_action = mean.clamp(-1f32, 1f32)?;
         let q_pi = min_of(&self.critic.values_frozen(&Tensor::cat(&[&actor_input, &policy_action], 1)?)?)?;
-        let log_prob = self.actor.log_prob_at(&mean, actions)?;
-        let actor_loss = ddpg_bc_loss(&q_pi, &log_prob, self.config.alpha)?;
-
+        let log_prob = self.actor.log_prob_at(&mean, &t.actions)?;
+        let loss = ddpg_bc_loss(&q_pi, &log_prob, self.config.alpha)?;
         let metrics = vec![
-            ("value/loss".to_string(), scalar_mean(&value_loss)?),
-            ("value/mean".to_string(), scalar_mean(&v)?),
-            ("critic/loss".to_string(), scalar_mean(&critic_loss)?),
-            ("critic/q_mean".to_string(), scalar_mean(&mean_of(&q)?)?),
-            ("actor/loss".to_string(), scalar_mean(&actor_loss)?),
+            ("actor/loss".to_string(), scalar_mean(&loss)?),
             ("actor/q_pi".to_string(), scalar_mean(&q_pi)?),
             ("actor/log_prob".to_string(), scalar_mean(&log_prob)?),
         ];
+        Ok((loss, metrics))
+    }
+
+    /// The three losses summed, and their metrics.
+    fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
+        let t = BatchTensors::new(batch)?;
+        let state_goal = Tensor::cat(&[&t.observations, &t.value_goals], 1)?;
+        let critic_input = Tensor::cat(&[&state_goal, &t.actions], 1)?;
+        let (value_loss, mut metrics) = self.value_loss(&state_goal, &critic_input)?;
+        let (critic_loss, critic_metrics) = self.critic_loss(&t, &critic_input)?;
+        let (actor_loss, actor_metrics) = self.actor_loss(&t)?;
+        metrics.extend(critic_metrics);
+        metrics.extend(actor_metrics);
         Ok((((value_loss + critic_loss)? + actor_loss)?, metrics))
     }
 }

@@ -30,7 +30,7 @@ use std::collections::HashMap;
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
 use waymark_base::rng::{WaymarkRng, rng_from_seed};
-use waymark_learn::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean};
+use waymark_learn::agent::{BatchTensors, HierarchyTensors, NamedConfig, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean};
 use waymark_learn::nn::goal_value::{ivl_value_loss, length_normalize};
 use waymark_learn::nn::losses::awr_loss;
 use waymark_learn::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalRepConfig, GoalValue, GoalValueConfig};
@@ -286,55 +286,76 @@ impl Hiql {
         groups
     }
 
+    /// The value's loss (HIQL's action-free double-V IQL, through the representation), or
+    /// `None` for HGCBC, which has no value.
+    fn value_loss(&self, t: &BatchTensors) -> Result<Option<(Tensor, Metrics)>, AgentError> {
+        let Some(v) = &self.value else { return Ok(None) };
+        let loss = ivl_value_loss(v, &t.ivl(), self.config.sampler.discount, self.config.expectile)?;
+        let metrics = vec![
+            ("value/loss".into(), scalar_mean(&loss.loss)?),
+            ("value/mean".into(), loss.value_mean),
+            ("value/advantage".into(), loss.advantage_mean),
+        ];
+        Ok(Some((loss.loss, metrics)))
+    }
+
+    /// The low policy's AWR loss: toward `s_{t+k}`, weighted by the one-step advantage for
+    /// that subgoal.
+    fn low_actor_loss(&self, t: &BatchTensors, h: &HierarchyTensors) -> Result<(Tensor, Metrics), AgentError> {
+        let (obs, next_obs, goals) = (&t.observations, &t.next_observations, &h.low_actor_goals);
+        let adv = advantage(self.value.as_ref(), obs, next_obs, goals)?;
+        let input = Tensor::cat(&[obs, &self.low_goal_input(obs, goals)?], 1)?;
+        let log_prob = self.low_actor.log_prob(&input, &t.actions)?;
+        let (loss, weights) = awr_loss(&log_prob, &adv, self.config.low_temperature)?;
+        let metrics = vec![
+            ("low_actor/loss".into(), scalar_mean(&loss)?),
+            ("low_actor/advantage".into(), scalar_mean(&adv)?),
+            ("low_actor/awr_weight".into(), scalar_mean(&weights)?),
+            ("low_actor/bc_log_prob".into(), scalar_mean(&log_prob)?),
+            ("low_actor/std".into(), self.low_actor.mean_std()?),
+        ];
+        Ok((loss, metrics))
+    }
+
+    /// The high policy's AWR loss: the subgoal k steps ahead (its representation, or the state
+    /// offset), weighted by how much nearer it brings the goal.
+    fn high_actor_loss(&self, t: &BatchTensors, h: &HierarchyTensors) -> Result<(Tensor, Metrics), AgentError> {
+        let (obs, targets, goals) = (&t.observations, &h.high_actor_targets, &h.high_actor_goals);
+        let value = self.value.as_ref();
+        let adv = advantage(value, obs, targets, goals)?;
+        let input = Tensor::cat(&[obs, goals], 1)?;
+        let log_prob = self.high_actor.log_prob(&input, &subgoal_targets(value, obs, targets)?)?;
+        let (loss, weights) = awr_loss(&log_prob, &adv, self.config.high_temperature)?;
+        let metrics = vec![
+            ("high_actor/loss".into(), scalar_mean(&loss)?),
+            ("high_actor/advantage".into(), scalar_mean(&adv)?),
+            ("high_actor/awr_weight".into(), scalar_mean(&weights)?),
+            ("high_actor/bc_log_prob".into(), scalar_mean(&log_prob)?),
+            ("high_actor/std".into(), self.high_actor.mean_std()?),
+        ];
+        Ok((loss, metrics))
+    }
+
+    /// The three losses summed, and their metrics.
     fn loss(&self, batch: &GoalBatch) -> Result<(Tensor, Metrics), AgentError> {
         let t = BatchTensors::new(batch)?;
         let Some(h) = &t.hierarchy else {
             return Err(AgentError::Invalid("HIQL's batches need subgoals (sampler.subgoal_steps)".into()));
         };
-        let (obs, next_obs, actions) = (&t.observations, &t.next_observations, &t.actions);
-        let (low_goals, high_goals, high_targets) = (&h.low_actor_goals, &h.high_actor_goals, &h.high_actor_targets);
-        let value = self.value.as_ref();
+        let value = self.value_loss(&t)?;
+        let (low_loss, low_metrics) = self.low_actor_loss(&t, h)?;
+        let (high_loss, high_metrics) = self.high_actor_loss(&t, h)?;
         let mut metrics = Metrics::new();
-        let mut total: Option<Tensor> = None;
-
-        if let Some(v) = value {
-            let loss = ivl_value_loss(v, &t.ivl(), self.config.sampler.discount, self.config.expectile)?;
-            metrics.push(("value/loss".into(), scalar_mean(&loss.loss)?));
-            metrics.push(("value/mean".into(), loss.value_mean));
-            metrics.push(("value/advantage".into(), loss.advantage_mean));
-            total = Some(loss.loss);
-        }
-
-        // Low policy: toward s_{t+k}, weighted by the one-step advantage for that subgoal.
-        let low_adv = advantage(value, obs, next_obs, low_goals)?;
-        let low_input = Tensor::cat(&[obs, &self.low_goal_input(obs, low_goals)?], 1)?;
-        let low_log_prob = self.low_actor.log_prob(&low_input, actions)?;
-        let (low_loss, low_w) = awr_loss(&low_log_prob, &low_adv, self.config.low_temperature)?;
-
-        // High policy: the subgoal k steps ahead, weighted by how much nearer it is to g.
-        let high_adv = advantage(value, obs, high_targets, high_goals)?;
-        let high_input = Tensor::cat(&[obs, high_goals], 1)?;
-        let target = subgoal_targets(value, obs, high_targets)?;
-        let high_log_prob = self.high_actor.log_prob(&high_input, &target)?;
-        let (high_loss, high_w) = awr_loss(&high_log_prob, &high_adv, self.config.high_temperature)?;
-
-        metrics.extend([
-            ("low_actor/loss".into(), scalar_mean(&low_loss)?),
-            ("low_actor/advantage".into(), scalar_mean(&low_adv)?),
-            ("low_actor/awr_weight".into(), scalar_mean(&low_w)?),
-            ("low_actor/bc_log_prob".into(), scalar_mean(&low_log_prob)?),
-            ("low_actor/std".into(), self.low_actor.mean_std()?),
-            ("high_actor/loss".into(), scalar_mean(&high_loss)?),
-            ("high_actor/advantage".into(), scalar_mean(&high_adv)?),
-            ("high_actor/awr_weight".into(), scalar_mean(&high_w)?),
-            ("high_actor/bc_log_prob".into(), scalar_mean(&high_log_prob)?),
-            ("high_actor/std".into(), self.high_actor.mean_std()?),
-        ]);
         let actors = (low_loss + high_loss)?;
-        let total = match total {
-            Some(value_loss) => (value_loss + actors)?,
+        let total = match value {
+            Some((value_loss, value_metrics)) => {
+                metrics.extend(value_metrics);
+                (value_loss + actors)?
+            }
             None => actors,
         };
+        metrics.extend(low_metrics);
+        metrics.extend(high_metrics);
         Ok((total, metrics))
     }
 

@@ -66,26 +66,42 @@ impl IvlLearner {
         groups
     }
 
-    /// Value loss plus AWR actor loss, and their metrics.
-    pub fn loss(&self, inputs: &IvlInputs<'_>, settings: IvlSettings) -> Result<(Tensor, Metrics), AgentError> {
+    /// The value's action-free double-V IQL loss, and its metrics.
+    pub fn value_loss(&self, inputs: &IvlInputs<'_>, settings: IvlSettings) -> Result<(Tensor, Metrics), AgentError> {
         let value = ivl_value_loss(&self.value, &inputs.value, settings.discount, settings.expectile)?;
-        let (obs, next_obs, goals) = (inputs.value.observations, inputs.value.next_observations, inputs.actor_goals);
-        let adv = (self.value.mean_value_detached(next_obs, goals)? - self.value.mean_value_detached(obs, goals)?)?;
-        let log_prob = self.actor.log_prob(&Tensor::cat(&[obs, goals], 1)?, inputs.actions)?;
-        let (actor_loss, weights) = awr_loss(&log_prob, &adv, settings.temperature)?;
         let p = self.prefix.replace('.', "/");
         let metrics = vec![
             (format!("{p}value/loss"), scalar_mean(&value.loss)?),
             (format!("{p}value/mean"), value.value_mean),
             (format!("{p}value/advantage"), value.advantage_mean),
-            (format!("{p}actor/loss"), scalar_mean(&actor_loss)?),
+        ];
+        Ok((value.loss, metrics))
+    }
+
+    /// The actor's AWR loss on `V(s', g) - V(s, g)`, and its metrics.
+    pub fn actor_loss(&self, inputs: &IvlInputs<'_>, settings: IvlSettings) -> Result<(Tensor, Metrics), AgentError> {
+        let (obs, next_obs, goals) = (inputs.value.observations, inputs.value.next_observations, inputs.actor_goals);
+        let adv = (self.value.mean_value_detached(next_obs, goals)? - self.value.mean_value_detached(obs, goals)?)?;
+        let log_prob = self.actor.log_prob(&Tensor::cat(&[obs, goals], 1)?, inputs.actions)?;
+        let (loss, weights) = awr_loss(&log_prob, &adv, settings.temperature)?;
+        let p = self.prefix.replace('.', "/");
+        let metrics = vec![
+            (format!("{p}actor/loss"), scalar_mean(&loss)?),
             (format!("{p}actor/advantage"), scalar_mean(&adv)?),
             (format!("{p}actor/awr_weight"), scalar_mean(&weights)?),
             // The unweighted log-likelihood of the data's actions (OGBench's `bc_log_prob`).
             (format!("{p}actor/bc_log_prob"), scalar_mean(&log_prob)?),
             (format!("{p}actor/std"), self.actor.mean_std()?),
         ];
-        Ok(((value.loss + actor_loss)?, metrics))
+        Ok((loss, metrics))
+    }
+
+    /// Value loss plus actor loss, and their metrics.
+    pub fn loss(&self, inputs: &IvlInputs<'_>, settings: IvlSettings) -> Result<(Tensor, Metrics), AgentError> {
+        let (value_loss, mut metrics) = self.value_loss(inputs, settings)?;
+        let (actor_loss, actor_metrics) = self.actor_loss(inputs, settings)?;
+        metrics.extend(actor_metrics);
+        Ok(((value_loss + actor_loss)?, metrics))
     }
 
     pub fn act(&self, observations: Rows, goals: Rows, temperature: f64, rng: &mut WaymarkRng) -> Result<Vec<Vec<f32>>, AgentError> {
