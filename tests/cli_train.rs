@@ -54,6 +54,9 @@ fn train_then_eval_with_recordings() {
         assert!(entities.contains_key(e), "{e} missing from {:?}", entities.keys());
     }
 
+    // An ant run evaluated on the point mass: the checkpoint's shapes do not fit, said in words.
+    let err = stderr(&waymark(&tmp.0, &["eval", run_s, "--env", "pointmaze-medium-v0", "--episodes", "1"]));
+    assert!(err.contains("observation/action widths"), "{err}");
     // The same --out with other settings is refused rather than mixed.
     let err = stderr(&waymark(&tmp.0, &["train", "gcbc", "--env", "antmaze-medium-diverse-v0", "--preset", "smoke", "--seed", "1", "--out", run_s]));
     assert!(err.contains("holds a different run"), "{err}");

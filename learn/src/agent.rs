@@ -408,7 +408,12 @@ pub fn load_groups(groups: &[(String, candle_core::Var)], tensors: &HashMap<Stri
     for (name, var) in groups {
         let t = tensors.get(name).ok_or_else(|| AgentError::Invalid(format!("checkpoint has no tensor {name}")))?;
         if t.dims() != var.dims() {
-            return Err(AgentError::Invalid(format!("checkpoint tensor {name} has shape {:?}, the agent {:?}", t.dims(), var.dims())));
+            return Err(AgentError::Invalid(format!(
+                "checkpoint tensor {name} has shape {:?} but the agent built here has {:?}: the checkpoint is of other network sizes or \
+                 observation/action widths than this config and env; evaluate with the run's own preset and an env of the same robot",
+                t.dims(),
+                var.dims()
+            )));
         }
         var.set(t)?;
     }
