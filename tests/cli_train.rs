@@ -263,6 +263,30 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
         &["bench", "--agents", "gcbc", "--envs", "antmaze-medium-diverse-v0", "--seeds", "0", "--preset", &preset, "--out", out_s, "--jobs", "0"],
     );
     assert!(stderr(&o).contains("--jobs 0"), "{}", stderr(&o));
+    let o = waymark(
+        &tmp.0,
+        &[
+            "bench",
+            "--agents",
+            "gcbc",
+            "--envs",
+            "antmaze-medium-diverse-v0",
+            "--seeds",
+            "0",
+            "--preset",
+            &preset,
+            "--out",
+            out_s,
+            "--jobs",
+            "100000",
+        ],
+    );
+    assert!(stderr(&o).contains("from 1 to 256"), "{}", stderr(&o));
+    // A typo in an agent's name leaves the out dir as it was: no plan.json of the bad matrix.
+    let typo = tmp.0.join("typo");
+    let o =
+        waymark(&tmp.0, &["bench", "--agents", "gcbcc", "--envs", "antmaze-medium-diverse-v0", "--preset", &preset, "--out", typo.to_str().unwrap()]);
+    assert!(stderr(&o).contains("unknown agent \"gcbcc\"") && !typo.join("plan.json").exists(), "{}", stderr(&o));
 
     // Another matrix in the same out dir is refused.
     let o =

@@ -66,7 +66,7 @@ impl Header {
         self.len() == 0
     }
 
-    fn payload_bytes(&self) -> usize {
+    pub fn payload_bytes(&self) -> usize {
         self.len() * self.dtype.width()
     }
 

@@ -73,9 +73,20 @@ fn open_archive(path: &Path) -> Result<ZipArchive<BufReader<File>>, DatasetError
     ZipArchive::new(BufReader::new(file)).map_err(|e| DatasetError::file(path, format!("is not a complete .npz (zip) archive: {e}")))
 }
 
-fn read_array<R: Read + Seek>(archive: &mut ZipArchive<R>, key: &str) -> Result<Array, String> {
+/// How many times its file's size one array may claim. Dataset files compress 1-3x (their
+/// observations dominate); deflate alone would let a crafted file expand 1000x in memory.
+const MAX_EXPANSION: u64 = 64;
+
+/// Reads array `key`; `file_bytes` is the size of the file, which bounds what it may claim.
+fn read_array<R: Read + Seek>(archive: &mut ZipArchive<R>, key: &str, file_bytes: u64) -> Result<Array, String> {
     let mut entry = archive.by_name(&format!("{key}.npy")).map_err(|e| format!("cannot be read: {e}"))?;
     let header = npy::read_header(&mut entry)?;
+    let claimed = header.payload_bytes() as u64;
+    if claimed > MAX_EXPANSION * file_bytes.max(1) {
+        return Err(format!(
+            "claims {claimed} bytes of data, more than {MAX_EXPANSION} times the whole file's {file_bytes}: the file is damaged or made to exhaust memory"
+        ));
+    }
     Ok(match key {
         "terminals" | "timeouts" => {
             if header.shape.len() != 1 {
@@ -102,6 +113,7 @@ pub fn read_npz(path: &Path) -> Result<Dataset, DatasetError> {
             return Err(DatasetError::file(path, format!("has no '{required}' array (it has: {})", present.join(", "))));
         }
     }
+    let file_bytes = std::fs::metadata(path).map_err(|e| DatasetError::file(path, format!("cannot be opened: {e}")))?.len();
     let wanted = ["observations", "actions", "terminals", "qpos", "qvel", "goals", METADATA_KEY];
     let keys: Vec<&str> = wanted.into_iter().filter(|k| present.iter().any(|p| p == k)).collect();
     // Arrays decompress in parallel, each from its own handle on the file.
@@ -109,7 +121,9 @@ pub fn read_npz(path: &Path) -> Result<Dataset, DatasetError> {
         .par_iter()
         .map(|&key| {
             let mut archive = open_archive(path)?;
-            read_array(&mut archive, key).map(|a| (key, a)).map_err(|problem| DatasetError::file(path, format!("array '{key}' {problem}")))
+            read_array(&mut archive, key, file_bytes)
+                .map(|a| (key, a))
+                .map_err(|problem| DatasetError::file(path, format!("array '{key}' {problem}")))
         })
         .collect::<Result<Vec<_>, _>>()?;
     let mut parts = DatasetParts::default();
@@ -136,8 +150,9 @@ pub fn read_metadata(path: &Path) -> Result<Option<Metadata>, DatasetError> {
     if archive.index_for_name(&format!("{METADATA_KEY}.npy")).is_none() {
         return Ok(None);
     }
-    let Array::Text(json) =
-        read_array(&mut archive, METADATA_KEY).map_err(|problem| DatasetError::file(path, format!("array '{METADATA_KEY}' {problem}")))?
+    let file_bytes = std::fs::metadata(path).map_err(|e| DatasetError::file(path, format!("cannot be opened: {e}")))?.len();
+    let Array::Text(json) = read_array(&mut archive, METADATA_KEY, file_bytes)
+        .map_err(|problem| DatasetError::file(path, format!("array '{METADATA_KEY}' {problem}")))?
     else {
         unreachable!("the metadata key reads as text")
     };
@@ -272,6 +287,23 @@ mod tests {
         }
         assert!(errors > 0);
         assert!(started.elapsed().as_secs() < 120, "hang guard: {:?}", started.elapsed());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_file_that_would_expand_beyond_64_times_its_size_is_refused() {
+        let dir = temp_dir("expand");
+        let path = dir.join("zeros.npz");
+        let rows = 200_000;
+        let parts = DatasetParts {
+            observations: Matrix::new(rows, 29, vec![0.0; rows * 29]).unwrap(),
+            actions: Matrix::new(rows, 8, vec![0.0; rows * 8]).unwrap(),
+            trajectory_end: vec![false; rows],
+            ..DatasetParts::default()
+        };
+        write_npz(&path, &Dataset::new(parts, None).unwrap()).unwrap();
+        let e = read_npz(&path).unwrap_err().to_string();
+        assert!(e.contains("zeros.npz") && e.contains("more than 64 times"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -16,6 +16,9 @@ use crate::evaluate::{EvalRequest, evaluate};
 use crate::run::preset_dataset;
 use crate::train::{TrainRequest, learning_curve, train};
 
+/// The most child processes `--jobs` starts.
+pub const MAX_JOBS: usize = 256;
+
 /// How to run a plan.
 pub struct BenchOptions<'a> {
     pub plan: &'a Plan,
@@ -40,8 +43,8 @@ pub fn run_bench(opts: &BenchOptions, registry: &Registry, log: &(dyn Fn(&str) +
         registry.spec(train)?;
         registry.spec(eval)?;
     }
-    if opts.jobs == 0 {
-        bail!("--jobs 0: give the number of runs to train at once, at least 1");
+    if !(1..=MAX_JOBS).contains(&opts.jobs) {
+        bail!("--jobs {}: give the number of runs to train at once, from 1 to {MAX_JOBS}", opts.jobs);
     }
     // Everything the plan names is checked before its file is written, so a typo leaves the
     // out dir as it was.
