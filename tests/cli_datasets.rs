@@ -46,11 +46,11 @@ fn collect_caches_inspects_records_and_validates() {
     assert_eq!(report["passed"], true, "{report}");
     assert!(report["checks"].as_array().unwrap().iter().any(|c| c["name"] == "physics replays the data"));
 
-    // Ant data judged against the point-mass env: sizes do not fit, and validate says so.
+    // Ant data judged against the point-mass env: it does not fit, and both commands say so.
     let e = stderr(&waymark(&tmp.0, &["dataset", "validate", &path, "--env", "pointmaze-medium-v0"]));
     assert!(e.contains("checks failed"), "{e}");
     let e = stderr(&waymark(&tmp.0, &["dataset", "inspect", &path, "--env", "pointmaze-medium-v0"]));
-    assert!(e.contains("observations of 29 numbers") && e.contains("observes 2"), "{e}");
+    assert!(e.contains("was collected with the ant") && e.contains("not the point"), "{e}");
 }
 
 #[test]

@@ -1,4 +1,5 @@
-//! Every command that reads a file, on a corpus of damaged copies of good files: it ends with
+//! Every command that reads a file (maze validate and show, dataset inspect and validate,
+//! train, replay, eval), on a corpus of damaged copies of good files: it ends with
 //! exit code 0 or 1 (never a panic's 101, an abort or another signal) and, when it fails, says
 //! which file and what is wrong.
 
@@ -16,8 +17,8 @@ fn each_damaged_copy(tmp: &TempDir, good: &Path, copies: usize, args: &[&str]) -
         let path = tmp.0.join(format!("damaged-{k}.{extension}"));
         std::fs::write(&path, &bytes).unwrap();
         let path_s = path.to_str().unwrap();
-        let filled: Vec<&str> = args.iter().map(|a| if *a == "{}" { path_s } else { a }).collect();
-        let out = waymark(&tmp.0, &filled);
+        let filled: Vec<String> = args.iter().map(|a| a.replace("{}", path_s)).collect();
+        let out = waymark(&tmp.0, &filled.iter().map(String::as_str).collect::<Vec<_>>());
         let stderr = String::from_utf8_lossy(&out.stderr);
         match out.status.code() {
             Some(0) => ok += 1,
@@ -29,6 +30,20 @@ fn each_damaged_copy(tmp: &TempDir, good: &Path, copies: usize, args: &[&str]) -
         }
     }
     (ok, failed)
+}
+
+/// A `.npy` file (format 1.0) of `rows` x `cols` little-endian float32 values.
+fn npy_f32(values: &[f32], rows: usize, cols: usize) -> Vec<u8> {
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    bytes.extend(values.iter().flat_map(|v| v.to_le_bytes()));
+    bytes
 }
 
 #[test]
@@ -51,6 +66,15 @@ fn damaged_maze_dataset_and_run_files_are_clear_errors() {
     let (_, failed) = each_damaged_copy(&tmp, &data, 25, &["dataset", "inspect", "{}"]);
     assert!(failed > 10, "{failed}");
     each_damaged_copy(&tmp, &data, 10, &["dataset", "validate", "{}"]);
+    // Training on a damaged copy (each into its own run directory).
+    let train = ["train", "gcbc", "--env", "pointmaze-medium-navigate-v0", "--dataset", "{}", "--preset", "smoke", "--out", "{}.run"];
+    each_damaged_copy(&tmp, &data, 8, &train);
+    // Replay of a damaged actions file.
+    let actions = tmp.0.join("actions.npy");
+    std::fs::write(&actions, npy_f32(&[0.5, -0.5, 0.1, 0.2, -1.0, 1.0], 3, 2)).unwrap();
+    let replay = ["replay", "pointmaze-medium-v0", "--qpos0", "1,1", "--qvel0", "0,0", "--actions", "{}", "--out", "{}.out.npy"];
+    let (ok, failed) = each_damaged_copy(&tmp, &actions, 30, &replay);
+    assert!(ok + failed == 30 && failed > 5, "{ok} ok, {failed} failed");
     // A run file: evaluation of a run whose run.json is damaged.
     let run = tmp.0.join("run");
     json(&waymark(

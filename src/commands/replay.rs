@@ -45,6 +45,9 @@ pub fn run(args: ReplayArgs, registry: &Registry) -> Result<()> {
     let actions = npy::read_file(&args.actions).map_err(anyhow::Error::msg)?;
     let dim = env.action_space().dim();
     ensure!(actions.cols == dim, "{}: actions have {} columns but {} takes {dim}-dimensional actions", args.actions.display(), actions.cols, spec.id);
+    if let Some(k) = actions.data.iter().position(|a| !a.is_finite()) {
+        anyhow::bail!("{}: action {} holds {}, not a finite number", args.actions.display(), k / dim.max(1), actions.data[k]);
+    }
     env.reset(Some(0), &ResetOptions::default())?;
     env.set_state(&qpos, &qvel)?;
     let mut out = Array2 { rows: 0, cols: env.observation_space().dim(), data: Vec::new() };
