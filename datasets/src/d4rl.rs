@@ -12,8 +12,23 @@ use hdf5::{Dataset as H5Dataset, File};
 use crate::dataset::{Dataset, DatasetParts, Matrix};
 use crate::error::DatasetError;
 
-fn read_matrix(file: &File, key: &str) -> Result<Matrix, String> {
+/// How many times its file's size one array may claim, as for `.npz` files: an HDF5 dataset
+/// can declare any shape and let the library fill it, so a small file could ask for any memory.
+const MAX_EXPANSION: u64 = 64;
+
+fn check_claim(ds: &H5Dataset, key: &str, file_bytes: u64) -> Result<(), String> {
+    let claimed = ds.size() as u64 * 4;
+    if claimed > MAX_EXPANSION * file_bytes.max(1) {
+        return Err(format!(
+            "'{key}' claims {claimed} bytes of data, more than {MAX_EXPANSION} times the whole file's {file_bytes}: the file is damaged or made to exhaust memory"
+        ));
+    }
+    Ok(())
+}
+
+fn read_matrix(file: &File, key: &str, file_bytes: u64) -> Result<Matrix, String> {
     let ds = file.dataset(key).map_err(|e| format!("cannot open '{key}': {e}"))?;
+    check_claim(&ds, key, file_bytes)?;
     let (rows, cols) = match ds.shape().as_slice() {
         [n] => (*n, 1),
         [r, c] => (*r, *c),
@@ -25,7 +40,8 @@ fn read_matrix(file: &File, key: &str) -> Result<Matrix, String> {
     Matrix::new(rows, cols, data).map_err(|e| format!("'{key}': {e}"))
 }
 
-fn read_flags(ds: &H5Dataset, key: &str) -> Result<Vec<bool>, String> {
+fn read_flags(ds: &H5Dataset, key: &str, file_bytes: u64) -> Result<Vec<bool>, String> {
+    check_claim(ds, key, file_bytes)?;
     if ds.ndim() != 1 {
         return Err(format!("'{key}' has shape {:?}; one dimension is expected", ds.shape()));
     }
@@ -37,24 +53,25 @@ fn read_flags(ds: &H5Dataset, key: &str) -> Result<Vec<bool>, String> {
     Ok(values.into_iter().map(|v| v != 0.0).collect())
 }
 
-fn read_optional(file: &File, key: &str) -> Result<Option<Matrix>, String> {
-    if file.link_exists(key) { read_matrix(file, key).map(Some) } else { Ok(None) }
+fn read_optional(file: &File, key: &str, file_bytes: u64) -> Result<Option<Matrix>, String> {
+    if file.link_exists(key) { read_matrix(file, key, file_bytes).map(Some) } else { Ok(None) }
 }
 
 /// Reads a D4RL-layout HDF5 file.
 pub fn read_d4rl_hdf5(path: &Path) -> Result<Dataset, DatasetError> {
     let fail = |problem: String| DatasetError::file(path, problem);
+    let file_bytes = std::fs::metadata(path).map_err(|e| fail(format!("cannot be opened: {e}")))?.len();
     let file = File::open(path).map_err(|e| fail(format!("is not a readable HDF5 file: {e}")))?;
-    let observations = read_matrix(&file, "observations").map_err(fail)?;
-    let actions = read_matrix(&file, "actions").map_err(fail)?;
+    let observations = read_matrix(&file, "observations", file_bytes).map_err(fail)?;
+    let actions = read_matrix(&file, "actions", file_bytes).map_err(fail)?;
     let timeouts = file.dataset("timeouts").map_err(|e| fail(format!("cannot open 'timeouts': {e}")))?;
-    let trajectory_end = read_flags(&timeouts, "timeouts").map_err(fail)?;
+    let trajectory_end = read_flags(&timeouts, "timeouts", file_bytes).map_err(fail)?;
     let parts = DatasetParts {
         observations,
         actions,
-        qpos: read_optional(&file, "infos/qpos").map_err(fail)?,
-        qvel: read_optional(&file, "infos/qvel").map_err(fail)?,
-        goals: read_optional(&file, "infos/goal").map_err(fail)?,
+        qpos: read_optional(&file, "infos/qpos", file_bytes).map_err(fail)?,
+        qvel: read_optional(&file, "infos/qvel", file_bytes).map_err(fail)?,
+        goals: read_optional(&file, "infos/goal", file_bytes).map_err(fail)?,
         trajectory_end,
     };
     Dataset::new(parts, None).map_err(fail)
@@ -110,6 +127,12 @@ mod tests {
         drop(missing);
         let e = read_d4rl_hdf5(&path).unwrap_err().to_string();
         assert!(e.contains("'actions'"), "{e}");
+        // A dataset that declares far more than the file holds (the library would fill it in).
+        let huge = File::create(&path).unwrap();
+        huge.new_dataset::<f32>().chunk([1024, 29]).shape([10_000_000, 29]).create("observations").unwrap();
+        drop(huge);
+        let e = read_d4rl_hdf5(&path).unwrap_err().to_string();
+        assert!(e.contains("more than 64 times"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
