@@ -23,6 +23,7 @@ use waymark_learn::preset::MAX_EPISODES;
 use waymark_learn::{Agent, RecordingHooks, Rows};
 use waymark_registry::{EnvSpec, Registry};
 
+use crate::progress::Progress;
 use crate::record::{EpisodeTrace, Recorder, task_counts};
 use crate::run::{RunFile, agent_context, load_agent};
 
@@ -52,6 +53,8 @@ pub struct EvalRequest {
     /// Evaluate the checkpoint of this step instead of the last one (the steps of the preset's
     /// `eval_at` are kept).
     pub checkpoint: Option<u64>,
+    /// Report progress on stderr ([`Progress`]).
+    pub show_progress: bool,
 }
 
 /// What evaluation reports (also written into the run, see [`report_file`]).
@@ -239,7 +242,9 @@ pub fn evaluate(req: &EvalRequest, registry: &Registry) -> Result<(EvalReport, V
     ensure!((1..=MAX_EPISODES).contains(&episodes), "--episodes must be between 1 and {MAX_EPISODES}, not {episodes}");
     ensure!(req.temperature.is_finite() && req.temperature >= 0.0, "--temperature must be a non-negative number");
     let started = Instant::now();
-    let traces = run_episodes(&spec, agent.as_mut(), episodes, req.seed, req.temperature, req.record.is_some())?;
+    let progress = Progress::new(format!("evaluating {} on {env_id}", run.agent.name()), "episodes", episodes as u64, req.show_progress);
+    let traces = run_episodes(&spec, agent.as_mut(), episodes, req.seed, req.temperature, req.record.is_some(), &progress)?;
+    progress.finish();
     let seconds = started.elapsed().as_secs_f64();
     let per_task_success = task_counts(&traces, probe.num_tasks()).into_iter().map(|(n, s)| s as f64 / n as f64).collect();
     let summary = Summary::of(&traces);
@@ -327,7 +332,8 @@ fn start_episode(envs: &mut VectorEnv<MazeEnv>, agent: &mut dyn Agent, slot: usi
 }
 
 /// Runs `episodes` episodes; the traces come back in episode order. With `diagnostics` the
-/// traces also hold the agent's value and subgoal at every step (for recordings).
+/// traces also hold the agent's value and subgoal at every step (for recordings). Each
+/// finished episode counts one on `progress`.
 pub fn run_episodes(
     spec: &EnvSpec,
     agent: &mut dyn Agent,
@@ -335,6 +341,7 @@ pub fn run_episodes(
     seed: u64,
     temperature: f64,
     diagnostics: bool,
+    progress: &Progress,
 ) -> Result<Vec<EpisodeTrace>> {
     let width = episodes.min(MAX_PARALLEL_ENVS);
     let mut envs = VectorEnv::new((0..width).map(|_| spec.make()).collect::<Result<_, _>>()?, AutoresetMode::Disabled);
@@ -383,6 +390,7 @@ pub fn run_episodes(
                 continue;
             }
             running.trace.events = agent.recording().map(|hooks| hooks.events(i)).unwrap_or_default();
+            progress.inc(1);
             if next < episodes {
                 let fresh = start_episode(&mut envs, agent, i, next, seed)?;
                 next += 1;

@@ -5,10 +5,11 @@
 //! - [`train`]: the training loop, [`evaluate`]: episodes on the vector env under the shared
 //!   protocol,
 //! - [`matrix`]: benches of agents x envs x seeds (plan, shards, cells, table, the runner),
-//! - [`record`]: rerun recordings.
+//! - [`record`]: rerun recordings, [`progress`]: progress bars and log lines.
 
 pub mod evaluate;
 pub mod matrix;
+pub mod progress;
 pub mod record;
 pub mod run;
 pub mod train;

@@ -16,7 +16,6 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail, ensure};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use waymark_base::atomic::write_atomic;
@@ -27,6 +26,8 @@ use waymark_envs::maze::{CELL_SIZE, MazeGrid};
 use waymark_learn::nn::checkpoint;
 use waymark_learn::{Agent, AgentConfig, AgentContext, MazeFacts, Preset};
 use waymark_registry::{EnvSpec, Registry};
+
+use crate::progress::Progress;
 
 /// The child streams of a run's seed: `derive_seed(run seed, stream)`.
 pub mod streams {
@@ -103,13 +104,10 @@ pub fn preset_dataset(spec: &EnvSpec, preset: &Preset, show_progress: bool) -> R
         collector_version: COLLECTOR_VERSION,
     };
     let path = cached_path(&data_dir()?, &spec.id, &settings);
-    let bar = if show_progress { ProgressBar::new((settings.episodes + settings.val_episodes()) as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes, {elapsed} (eta {eta})").expect("a valid template").progress_chars("=> "),
-    );
-    bar.set_message(format!("collecting {} {}", spec.id, kind.name()));
+    let total = (settings.episodes + settings.val_episodes()) as u64;
+    let bar = Progress::new(format!("collecting {} {}", spec.id, kind.name()), "episodes", total, show_progress);
     collect_or_reuse(&spec.id, &spec.config, &settings, &path, false, &|| bar.inc(1))?;
-    bar.finish_and_clear();
+    bar.finish();
     Ok(path)
 }
 

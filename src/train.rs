@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use waymark_base::atomic::{remove_stale_temps, write_atomic};
@@ -21,6 +20,7 @@ use waymark_learn::{AgentConfig, GoalBatch, GoalSampler, Preset};
 use waymark_registry::Registry;
 
 use crate::evaluate::{Summary, run_episodes};
+use crate::progress::Progress;
 use crate::record::Recorder;
 use crate::run::{MetricsRow, RunFile, agent_context, checkpoints, load_agent, preset_dataset, save_checkpoint, streams};
 
@@ -222,10 +222,8 @@ pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Re
     let batch_seed = derive_seed(run.seed, streams::BATCHES);
     let val_seed = derive_seed(run.seed, streams::VALIDATION);
 
-    let bar = if show_progress { ProgressBar::new(preset.train_steps) } else { ProgressBar::hidden() };
-    bar.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} steps, {per_sec}, eta {eta}").expect("template").progress_chars("=> "));
-    bar.set_message(format!("training {}", run.agent.name()));
-    bar.set_position(start_step);
+    let mut bar = Progress::new(format!("training {}", run.agent.name()), "steps", preset.train_steps, show_progress);
+    bar.start_at(start_step);
 
     let mut batch = GoalBatch::default();
     let mut sums: BTreeMap<String, f64> = BTreeMap::new();
@@ -255,7 +253,8 @@ pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Re
         }
         if preset.eval_at.contains(&done) && done < preset.train_steps {
             let evaluated = Instant::now();
-            let summary = Summary::of(&run_episodes(&spec, agent.as_mut(), preset.eval_episodes, 0, 0.0, false)?);
+            let quiet = Progress::new("", "episodes", 0, false);
+            let summary = Summary::of(&run_episodes(&spec, agent.as_mut(), preset.eval_episodes, 0, 0.0, false, &quiet)?);
             let seconds = evaluated.elapsed().as_secs_f64();
             eval_seconds.set(eval_seconds.get() + seconds);
             interval_start += evaluated.elapsed();
@@ -266,7 +265,7 @@ pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Re
                 ("seconds".to_string(), seconds),
             ]);
             new_rows.push(MetricsRow { step: done, split: EVAL_SPLIT.into(), metrics });
-            bar.println(format!("step {done}: {}/{} goals reached", summary.successes, summary.episodes));
+            bar.println(&format!("step {done}: {}/{} goals reached", summary.successes, summary.episodes));
         }
         if done % preset.validate_every == 0 || done == preset.train_steps {
             val_sampler.sample(preset.batch_size, &mut rng_from_seed(derive_seed(val_seed, done)), &mut batch);
@@ -285,7 +284,7 @@ pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Re
             save_checkpoint(dir, agent.as_ref(), run.agent.name(), done, run_seconds(), &preset.eval_at)?;
         }
     }
-    bar.finish_and_clear();
+    bar.finish();
     let seconds = started.elapsed().as_secs_f64();
     let update_seconds = updates_started.elapsed().as_secs_f64() - eval_seconds.get();
     let trained = preset.train_steps.saturating_sub(start_step);

@@ -73,6 +73,30 @@ fn train_then_eval_with_recordings() {
 }
 
 #[test]
+fn progress_shows_as_lines_off_a_terminal() {
+    let tmp = TempDir::new("progress");
+    let run = tmp.0.join("run");
+    let run_s = run.to_str().unwrap();
+    let logged = |every: Option<&str>, args: &[&str]| -> String {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_waymark"));
+        cmd.env("WAYMARK_DATA", &tmp.0).args(args);
+        if let Some(every) = every {
+            cmd.env("WAYMARK_PROGRESS_EVERY", every);
+        }
+        let out = cmd.output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    // stderr is a pipe here, as in a Slurm log: lines, not a bar.
+    let log = logged(Some("0"), &["train", "gcbc", "--env", "pointmaze-medium-navigate-v0", "--preset", "smoke", "--out", run_s]);
+    assert!(log.contains("collecting pointmaze-medium-navigate-v0 navigate: 22/22 episodes (100%)"), "{log}");
+    assert!(log.contains("training gcbc: 1/300 steps") && log.contains("training gcbc: 300/300 steps (100%)"), "{log}");
+    // At the default interval (30 s) a short run logs only its end.
+    let log = logged(None, &["eval", run_s]);
+    assert!(log.contains("evaluating gcbc on pointmaze-medium-navigate-v0: 10/10 episodes (100%)") && !log.contains(": 1/10"), "{log}");
+}
+
+#[test]
 fn output_into_a_closed_pipe_ends_quietly() {
     // `true` exits without reading, so every write of waymark's hits a closed pipe.
     let cmd = format!("{} agents hiql | true", env!("CARGO_BIN_EXE_waymark"));

@@ -5,9 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
+use waymark::progress::Progress;
 use waymark_datasets::cache::{cached_path, collect_or_reuse, data_dir};
 use waymark_datasets::npz::val_path;
 use waymark_datasets::settings::{COLLECTOR_VERSION, CollectSettings, D4RL_ACTION_NOISE, DatasetKind};
@@ -113,13 +113,10 @@ pub fn run(args: CollectArgs, registry: &Registry) -> Result<()> {
         steps_per_second: None,
         threads,
     };
-    let bar = if args.json { ProgressBar::hidden() } else { ProgressBar::new((settings.episodes + settings.val_episodes()) as u64) };
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes, {elapsed} (eta {eta})").expect("a valid template").progress_chars("=> "),
-    );
-    bar.set_message(format!("collecting {} {}", args.id, kind.name()));
+    let total = (settings.episodes + settings.val_episodes()) as u64;
+    let bar = Progress::new(format!("collecting {} {}", args.id, kind.name()), "episodes", total, !args.json);
     let collected = collect_or_reuse(&args.id, &spec.config, &settings, &path, args.force, &|| bar.inc(1))?;
-    bar.finish_and_clear();
+    bar.finish();
     if let Some(stats) = collected {
         report.rows = Some(stats.rows);
         report.transitions = Some(stats.transitions);

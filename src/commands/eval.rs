@@ -53,6 +53,7 @@ impl EvalArgs {
             record: self.record.clone(),
             overrides: self.overrides.clone(),
             checkpoint: self.checkpoint,
+            show_progress: !self.json,
         }
     }
 }

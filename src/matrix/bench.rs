@@ -84,7 +84,8 @@ fn run_cells(opts: &BenchOptions, registry: &Registry, log: &dyn Fn(&str)) -> Re
         };
         let trained = train(&request, registry, true)?;
         let eval_env = (cell.eval_env() != cell.train_env()).then(|| cell.eval_env().to_string());
-        let (report, _) = evaluate(&EvalRequest { run: run_dir.clone(), env: eval_env.clone(), ..EvalRequest::default() }, registry)?;
+        let (report, _) =
+            evaluate(&EvalRequest { run: run_dir.clone(), env: eval_env.clone(), show_progress: true, ..EvalRequest::default() }, registry)?;
         let result = CellResult {
             agent: cell.agent.clone(),
             env: cell.env.clone(),
