@@ -101,7 +101,7 @@ impl Lines {
     fn line(&self, done: u64) -> String {
         let seconds = self.started.elapsed().as_secs_f64();
         let rate = (done - self.first.min(done)) as f64 / seconds.max(1e-9);
-        let percent = if self.total > 0 { 100 * done / self.total } else { 100 };
+        let percent = (100 * done).checked_div(self.total).unwrap_or(100);
         let left = if rate > 0.0 { self.total.saturating_sub(done) as f64 / rate } else { f64::INFINITY };
         let left = if left.is_finite() { format!("{} min {} s left", left as u64 / 60, left as u64 % 60) } else { "time left unknown".into() };
         format!("{}: {done}/{} {} ({percent}%), {rate:.0} {}/s, {left}", self.label, self.total, self.unit, self.unit)
