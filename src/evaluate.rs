@@ -265,9 +265,8 @@ pub fn evaluate(req: &EvalRequest, registry: &Registry) -> Result<(EvalReport, V
         succeeded: Outcome::of(traces.iter().filter(|t| t.success)),
         failed: Outcome::of(traces.iter().filter(|t| !t.success)),
     };
-    let last = *crate::run::checkpoints(&req.run)?.last().expect("a checkpoint was loaded");
     let file = report_file(&ReportKey {
-        checkpoint: (step != last).then_some(step),
+        checkpoint: (!restored.newest).then_some(step),
         run_env: &run.env,
         env: &report.env,
         overridden: !req.overrides.is_empty(),

@@ -33,11 +33,16 @@ struct Lines {
 }
 
 impl Progress {
+    /// Progress that shows nothing.
+    pub fn hidden() -> Progress {
+        Progress { bar: None, lines: None }
+    }
+
     /// A bar on a terminal, interval lines elsewhere; nothing at all unless `show`.
     pub fn new(label: impl Into<String>, unit: &'static str, total: u64, show: bool) -> Progress {
         let label = label.into();
         if !show {
-            return Progress { bar: None, lines: None };
+            return Progress::hidden();
         }
         if std::io::stderr().is_terminal() {
             let bar = ProgressBar::new(total);

@@ -20,8 +20,9 @@ use serde::{Deserialize, Serialize};
 
 use waymark_base::atomic::write_atomic;
 use waymark_base::rng::derive_seed;
-use waymark_datasets::cache::{cached_path, collect_or_reuse, data_dir};
+use waymark_datasets::cache::{CollectStats, cached_path, collect_or_reuse, data_dir};
 use waymark_datasets::settings::{COLLECTOR_VERSION, CollectSettings, D4RL_ACTION_NOISE};
+use waymark_envs::MazeEnvConfig;
 use waymark_envs::maze::{CELL_SIZE, MazeGrid};
 use waymark_learn::nn::checkpoint;
 use waymark_learn::{Agent, AgentConfig, AgentContext, MazeFacts, Preset};
@@ -104,11 +105,25 @@ pub fn preset_dataset(spec: &EnvSpec, preset: &Preset, show_progress: bool) -> R
         collector_version: COLLECTOR_VERSION,
     };
     let path = cached_path(&data_dir()?, &spec.id, &settings);
-    let total = (settings.episodes + settings.val_episodes()) as u64;
-    let bar = Progress::new(format!("collecting {} {}", spec.id, kind.name()), "episodes", total, show_progress);
-    collect_or_reuse(&spec.id, &spec.config, &settings, &path, false, &|| bar.inc(1))?;
-    bar.finish();
+    collect_with_progress(&spec.id, &spec.config, &settings, &path, false, show_progress)?;
     Ok(path)
+}
+
+/// [`collect_or_reuse`] (the cache's policy) with a progress bar, or log lines, on stderr when
+/// `show_progress`.
+pub fn collect_with_progress(
+    env_id: &str,
+    config: &MazeEnvConfig,
+    settings: &CollectSettings,
+    path: &Path,
+    force: bool,
+    show_progress: bool,
+) -> Result<Option<CollectStats>> {
+    let total = (settings.episodes + settings.val_episodes()) as u64;
+    let bar = Progress::new(format!("collecting {env_id} {}", settings.kind.name()), "episodes", total, show_progress);
+    let collected = collect_or_reuse(env_id, config, settings, path, force, &|| bar.inc(1))?;
+    bar.finish();
+    Ok(collected)
 }
 
 fn checkpoint_dir(run: &Path) -> PathBuf {
@@ -141,6 +156,9 @@ pub fn checkpoints(run: &Path) -> Result<Vec<u64>> {
 pub struct Restored {
     pub step: u64,
     pub seconds: f64,
+    /// The checkpoint is the run's newest (not an earlier one asked for, nor the fallback from
+    /// a damaged newest).
+    pub newest: bool,
 }
 
 /// The agent of `run` with the state of its last checkpoint (or of the checkpoint of `at`),
@@ -157,16 +175,17 @@ pub fn load_agent(run: &RunFile, dir: &Path, ctx: &AgentContext, at: Option<u64>
     let Some((&newest, older)) = candidates.split_first() else {
         return Ok((run.agent.build(ctx)?, Restored::default()));
     };
-    let first = restore(run, dir, ctx, newest);
-    match (first, older.first()) {
-        (Ok(loaded), _) => Ok(loaded),
+    let (agent, mut restored) = match (restore(run, dir, ctx, newest), older.first()) {
+        (Ok(loaded), _) => loaded,
         (Err(e), Some(&previous)) => {
             let loaded = restore(run, dir, ctx, previous).map_err(|_| e)?;
             eprintln!("warning: {} is damaged; using step {previous} instead", checkpoint_path(dir, newest).display());
-            Ok(loaded)
+            loaded
         }
-        (Err(e), None) => Err(e),
-    }
+        (Err(e), None) => return Err(e),
+    };
+    restored.newest = steps.last() == Some(&restored.step);
+    Ok((agent, restored))
 }
 
 /// The agent of `run` restored from the checkpoint of `step`.
@@ -183,7 +202,7 @@ fn restore(run: &RunFile, dir: &Path, ctx: &AgentContext, step: u64) -> Result<(
         }
         None => 0.0,
     };
-    Ok((agent, Restored { step, seconds }))
+    Ok((agent, Restored { step, seconds, newest: false }))
 }
 
 /// Writes the checkpoint of `step`; `seconds` is the run's training time up to it. The last

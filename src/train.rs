@@ -253,8 +253,7 @@ pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Re
         }
         if preset.eval_at.contains(&done) && done < preset.train_steps {
             let evaluated = Instant::now();
-            let quiet = Progress::new("", "episodes", 0, false);
-            let summary = Summary::of(&run_episodes(&spec, agent.as_mut(), preset.eval_episodes, 0, 0.0, false, &quiet)?);
+            let summary = Summary::of(&run_episodes(&spec, agent.as_mut(), preset.eval_episodes, 0, 0.0, false, &Progress::hidden())?);
             let seconds = evaluated.elapsed().as_secs_f64();
             eval_seconds.set(eval_seconds.get() + seconds);
             interval_start += evaluated.elapsed();

@@ -9,26 +9,17 @@ use std::path::Path;
 
 use hdf5::{Dataset as H5Dataset, File};
 
-use crate::dataset::{Dataset, DatasetParts, Matrix};
+use crate::dataset::{Dataset, DatasetParts, Matrix, check_claim};
 use crate::error::DatasetError;
 
-/// How many times its file's size one array may claim, as for `.npz` files: an HDF5 dataset
-/// can declare any shape and let the library fill it, so a small file could ask for any memory.
-const MAX_EXPANSION: u64 = 64;
-
-fn check_claim(ds: &H5Dataset, key: &str, file_bytes: u64) -> Result<(), String> {
-    let claimed = ds.size() as u64 * 4;
-    if claimed > MAX_EXPANSION * file_bytes.max(1) {
-        return Err(format!(
-            "'{key}' claims {claimed} bytes of data, more than {MAX_EXPANSION} times the whole file's {file_bytes}: the file is damaged or made to exhaust memory"
-        ));
-    }
-    Ok(())
+/// [`check_claim`] for an HDF5 dataset, read as float32 (4 bytes a value).
+fn check_dataset_claim(ds: &H5Dataset, key: &str, file_bytes: u64) -> Result<(), String> {
+    check_claim(ds.size() as u64 * 4, file_bytes).map_err(|problem| format!("'{key}' {problem}"))
 }
 
 fn read_matrix(file: &File, key: &str, file_bytes: u64) -> Result<Matrix, String> {
     let ds = file.dataset(key).map_err(|e| format!("cannot open '{key}': {e}"))?;
-    check_claim(&ds, key, file_bytes)?;
+    check_dataset_claim(&ds, key, file_bytes)?;
     let (rows, cols) = match ds.shape().as_slice() {
         [n] => (*n, 1),
         [r, c] => (*r, *c),
@@ -41,7 +32,7 @@ fn read_matrix(file: &File, key: &str, file_bytes: u64) -> Result<Matrix, String
 }
 
 fn read_flags(ds: &H5Dataset, key: &str, file_bytes: u64) -> Result<Vec<bool>, String> {
-    check_claim(ds, key, file_bytes)?;
+    check_dataset_claim(ds, key, file_bytes)?;
     if ds.ndim() != 1 {
         return Err(format!("'{key}' has shape {:?}; one dimension is expected", ds.shape()));
     }

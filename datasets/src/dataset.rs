@@ -78,6 +78,22 @@ pub struct Metadata {
     pub waymark_version: String,
 }
 
+/// How many times its file's size one array of a dataset file may claim. Dataset files
+/// compress 1-3x (their observations dominate); deflate alone would let a crafted `.npz`
+/// expand 1000x in memory, and an HDF5 file may declare any shape and let the library fill it.
+pub const MAX_EXPANSION: u64 = 64;
+
+/// An error unless an array that claims `claimed` bytes fits [`MAX_EXPANSION`] times its file's
+/// `file_bytes`: the check every reader makes before allocating an array.
+pub fn check_claim(claimed: u64, file_bytes: u64) -> Result<(), String> {
+    if claimed > MAX_EXPANSION * file_bytes.max(1) {
+        return Err(format!(
+            "claims {claimed} bytes of data, more than {MAX_EXPANSION} times the whole file's {file_bytes}: the file is damaged or made to exhaust memory"
+        ));
+    }
+    Ok(())
+}
+
 /// Version of the file layout written by [`crate::npz::write_npz`].
 pub const FORMAT_VERSION: u32 = 1;
 

@@ -50,12 +50,14 @@ pub fn read_dataset(path: &Path) -> Result<Dataset, DatasetError> {
 /// twin; a file without one (D4RL's HDF5, an OGBench file alone) gives its last tenth of
 /// trajectories (at least one) to validation, and the third value says so.
 pub fn read_with_validation(path: &Path) -> Result<(Dataset, Dataset, bool), DatasetError> {
-    if path.extension().is_some_and(|e| e == "npz")
-        && let (train, Some(val)) = read_npz_with_val(path)?
-    {
-        return Ok((train, val, false));
-    }
-    let data = read_dataset(path)?;
+    let data = if path.extension().is_some_and(|e| e == "npz") {
+        match read_npz_with_val(path)? {
+            (train, Some(val)) => return Ok((train, val, false)),
+            (train, None) => train,
+        }
+    } else {
+        read_dataset(path)?
+    };
     let n = data.num_trajectories();
     let (train, val) = data.split_at_trajectory(n - (n / 10).max(1)).ok_or_else(|| {
         DatasetError::file(path, format!("has no -val twin and {n} trajectory: a validation split needs at least two trajectories"))

@@ -22,7 +22,7 @@ use rayon::prelude::*;
 use zip::write::SimpleFileOptions;
 use zip::{CompressionMethod, ZipArchive, ZipWriter};
 
-use crate::dataset::{Dataset, DatasetParts, Matrix, Metadata};
+use crate::dataset::{Dataset, DatasetParts, Matrix, Metadata, check_claim};
 use crate::error::DatasetError;
 use crate::npy;
 use waymark_base::atomic::write_atomic_with;
@@ -73,20 +73,11 @@ fn open_archive(path: &Path) -> Result<ZipArchive<BufReader<File>>, DatasetError
     ZipArchive::new(BufReader::new(file)).map_err(|e| DatasetError::file(path, format!("is not a complete .npz (zip) archive: {e}")))
 }
 
-/// How many times its file's size one array may claim. Dataset files compress 1-3x (their
-/// observations dominate); deflate alone would let a crafted file expand 1000x in memory.
-const MAX_EXPANSION: u64 = 64;
-
 /// Reads array `key`; `file_bytes` is the size of the file, which bounds what it may claim.
 fn read_array<R: Read + Seek>(archive: &mut ZipArchive<R>, key: &str, file_bytes: u64) -> Result<Array, String> {
     let mut entry = archive.by_name(&format!("{key}.npy")).map_err(|e| format!("cannot be read: {e}"))?;
     let header = npy::read_header(&mut entry)?;
-    let claimed = header.payload_bytes() as u64;
-    if claimed > MAX_EXPANSION * file_bytes.max(1) {
-        return Err(format!(
-            "claims {claimed} bytes of data, more than {MAX_EXPANSION} times the whole file's {file_bytes}: the file is damaged or made to exhaust memory"
-        ));
-    }
+    check_claim(header.payload_bytes() as u64, file_bytes)?;
     Ok(match key {
         "terminals" | "timeouts" => {
             if header.shape.len() != 1 {

@@ -466,7 +466,7 @@ struct RawMazeFile {
 const DEFAULT_EPISODE_STEPS: usize = 1000;
 
 /// 1-based (line, column) of byte offset `pos` in `text`.
-fn line_col(text: &str, pos: usize) -> (usize, usize) {
+pub fn line_col(text: &str, pos: usize) -> (usize, usize) {
     let before = &text[..pos.min(text.len())];
     let line = before.matches('\n').count() + 1;
     let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 use thiserror::Error;
-use waymark_envs::maze::{BUILTIN_MAZES, builtin_maze};
+use waymark_envs::maze::{BUILTIN_MAZES, builtin_maze, line_col};
 use waymark_envs::{EnvError, MazeEnv, MazeError, MazeFile};
 
 use crate::family::Family;
@@ -161,8 +161,7 @@ pub fn read_maze_file(path: &Path) -> Result<MazeFile, RegistryError> {
     let text = String::from_utf8(bytes).map_err(|e| {
         let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
         let valid = std::str::from_utf8(valid).expect("the prefix is valid");
-        let line = valid.matches('\n').count() + 1;
-        let column = valid.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+        let (line, column) = line_col(valid, valid.len());
         let byte = e.as_bytes()[valid.len()];
         maze_error(line, column, format!("byte 0x{byte:02x} is not UTF-8 text: maze files are UTF-8 (ASCII grids)"))
     })?;

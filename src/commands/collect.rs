@@ -7,8 +7,8 @@ use anyhow::{Result, bail};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 
-use waymark::progress::Progress;
-use waymark_datasets::cache::{cached_path, collect_or_reuse, data_dir};
+use waymark::run::collect_with_progress;
+use waymark_datasets::cache::{cached_path, data_dir};
 use waymark_datasets::npz::val_path;
 use waymark_datasets::settings::{COLLECTOR_VERSION, CollectSettings, D4RL_ACTION_NOISE, DatasetKind};
 use waymark_registry::Registry;
@@ -113,11 +113,7 @@ pub fn run(args: CollectArgs, registry: &Registry) -> Result<()> {
         steps_per_second: None,
         threads,
     };
-    let total = (settings.episodes + settings.val_episodes()) as u64;
-    let bar = Progress::new(format!("collecting {} {}", args.id, kind.name()), "episodes", total, !args.json);
-    let collected = collect_or_reuse(&args.id, &spec.config, &settings, &path, args.force, &|| bar.inc(1))?;
-    bar.finish();
-    if let Some(stats) = collected {
+    if let Some(stats) = collect_with_progress(&args.id, &spec.config, &settings, &path, args.force, !args.json)? {
         report.rows = Some(stats.rows);
         report.transitions = Some(stats.transitions);
         report.seconds = Some(stats.seconds);

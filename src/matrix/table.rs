@@ -117,14 +117,19 @@ impl BudgetEntry {
 
     /// As [`TableEntry::render`], with `planned` seeds planned.
     fn render(&self, planned: usize) -> String {
-        let (Some(mean), Some(std)) = (self.mean, self.std) else {
-            return MISSING.to_string();
-        };
-        let spread = if self.n > 1 { format!(" ± {std:.1}") } else { String::new() };
-        let interval = self.ci95.map(|[lo, hi]| format!(" [{lo:.1}, {hi:.1}]")).unwrap_or_default();
-        let missing = if self.n < planned { format!(" ({}/{planned})", self.n) } else { String::new() };
-        format!("{mean:.1}{spread}{interval}{missing}")
+        render_stats(self.n, planned, self.mean, self.std, self.ci95)
     }
+}
+
+/// The Markdown text of `n` of `planned` seeds' statistics (see [`TableEntry::render`]).
+fn render_stats(n: usize, planned: usize, mean: Option<f64>, std: Option<f64>, ci95: Option<[f64; 2]>) -> String {
+    let (Some(mean), Some(std)) = (mean, std) else {
+        return MISSING.to_string();
+    };
+    let spread = if n > 1 { format!(" ± {std:.1}") } else { String::new() };
+    let interval = ci95.map(|[lo, hi]| format!(" [{lo:.1}, {hi:.1}]")).unwrap_or_default();
+    let missing = if n < planned { format!(" ({n}/{planned})") } else { String::new() };
+    format!("{mean:.1}{spread}{interval}{missing}")
 }
 
 impl TableEntry {
@@ -133,7 +138,7 @@ impl TableEntry {
     /// when seeds are missing (`52.3 ± 4.1 [44.0, 60.1] (2/3)`), and [`MISSING`] when none is
     /// finished.
     pub fn render(&self) -> String {
-        BudgetEntry { steps: 0, n: self.n, mean: self.mean, std: self.std, ci95: self.ci95 }.render(self.planned)
+        render_stats(self.n, self.planned, self.mean, self.std, self.ci95)
     }
 }
 
@@ -191,18 +196,12 @@ impl Table {
         let mut entries = Vec::with_capacity(plan.envs.len() * plan.agents.len());
         for env in &plan.envs {
             for agent in &plan.agents {
-                let per_seed: Vec<SeedSuccess> = plan
-                    .seeds
-                    .iter()
-                    .filter_map(|&seed| {
-                        let cell = Cell { agent: agent.clone(), env: env.clone(), seed };
-                        by_cell.get(&cell).map(|r| SeedSuccess { seed, success: 100.0 * r.success_rate, episodes: r.episodes })
-                    })
-                    .collect();
-                let values: Vec<f64> = per_seed.iter().map(|s| s.success).collect();
-                let stats = mean_std(&values);
+                // The finished seeds' results, in plan seed order.
                 let results: Vec<&CellResult> =
                     plan.seeds.iter().filter_map(|&seed| by_cell.get(&Cell { agent: agent.clone(), env: env.clone(), seed }).copied()).collect();
+                let per_seed: Vec<SeedSuccess> =
+                    results.iter().map(|r| SeedSuccess { seed: r.seed, success: 100.0 * r.success_rate, episodes: r.episodes }).collect();
+                let last = BudgetEntry::of(final_steps.unwrap_or(0), &per_seed.iter().map(|s| (s.success, s.episodes)).collect::<Vec<_>>());
                 let curve = budgets
                     .iter()
                     .map(|&b| {
@@ -217,11 +216,11 @@ impl Table {
                 entries.push(TableEntry {
                     env: env.clone(),
                     agent: agent.clone(),
-                    n: per_seed.len(),
+                    n: last.n,
                     planned: plan.seeds.len(),
-                    mean: stats.map(|s| s.0),
-                    std: stats.map(|s| s.1),
-                    ci95: bootstrap_ci95(&per_seed.iter().map(|s| (s.success, s.episodes)).collect::<Vec<_>>()),
+                    mean: last.mean,
+                    std: last.std,
+                    ci95: last.ci95,
                     per_seed,
                     curve,
                 });
