@@ -3,7 +3,7 @@ MUJOCO_LIB := third_party/mujoco/lib/libmujoco.so.3.17.0
 
 .PHONY: setup demo test lint bench bench-torch
 setup: $(MUJOCO_LIB)
-	./scripts/setup-hdf5.sh
+	./scripts/setup-system.sh
 
 $(MUJOCO_LIB): scripts/setup-mujoco.sh
 	./scripts/setup-mujoco.sh

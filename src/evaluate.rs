@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, ensure};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use waymark_base::atomic::write_atomic;
 use waymark_base::rng::{derive_seed, rng_from_seed};
@@ -81,6 +81,35 @@ pub struct EvalReport {
     /// The successful and the failed episodes, with what the agent did in them.
     pub succeeded: Outcome,
     pub failed: Outcome,
+    /// The first [`PATHS_KEPT`] episodes' paths, compact, for reports to draw.
+    pub paths: Vec<EpisodePath>,
+}
+
+/// Episodes whose paths an [`EvalReport`] keeps: enough to see how a policy moves, small
+/// enough that cells stay a few kilobytes.
+pub const PATHS_KEPT: usize = 8;
+/// A kept path holds every this-many-th position (and the last).
+const PATH_STRIDE: usize = 10;
+
+/// One episode's torso path, kept compact for reports: every [`PATH_STRIDE`]th position and
+/// the last, to the centimetre.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodePath {
+    /// The episode's index in the evaluation.
+    pub episode: usize,
+    pub task: usize,
+    pub success: bool,
+    pub goal_xy: [f64; 2],
+    pub xy: Vec<[f32; 2]>,
+}
+
+impl EpisodePath {
+    pub fn of(trace: &EpisodeTrace) -> EpisodePath {
+        let centimetres = |p: &[f64; 2]| p.map(|v| ((v * 100.0).round() / 100.0) as f32);
+        let last = trace.xy.len() - 1;
+        let xy = trace.xy.iter().enumerate().filter(|&(k, _)| k % PATH_STRIDE == 0 || k == last).map(|(_, p)| centimetres(p)).collect();
+        EpisodePath { episode: trace.index, task: trace.task, success: trace.success, goal_xy: trace.goal_xy, xy }
+    }
 }
 
 /// A set of episodes (the successful or the failed ones) and the agent's events in them
@@ -264,6 +293,7 @@ pub fn evaluate(req: &EvalRequest, registry: &Registry) -> Result<(EvalReport, V
         overrides: req.overrides.clone(),
         succeeded: Outcome::of(traces.iter().filter(|t| t.success)),
         failed: Outcome::of(traces.iter().filter(|t| !t.success)),
+        paths: traces.iter().take(PATHS_KEPT).map(EpisodePath::of).collect(),
     };
     let file = report_file(&ReportKey {
         checkpoint: (!restored.newest).then_some(step),

@@ -5,11 +5,13 @@
 //! - [`train`]: the training loop, [`evaluate`]: episodes on the vector env under the shared
 //!   protocol,
 //! - [`matrix`]: benches of agents x envs x seeds (plan, shards, cells, table, the runner),
-//! - [`record`]: rerun recordings, [`progress`]: progress bars and log lines.
+//! - [`report`]: the HTML report of a bench or run, [`record`]: rerun recordings,
+//!   [`progress`]: progress bars and log lines.
 
 pub mod evaluate;
 pub mod matrix;
 pub mod progress;
 pub mod record;
+pub mod report;
 pub mod run;
 pub mod train;

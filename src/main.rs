@@ -49,6 +49,8 @@ enum Command {
     Eval(commands::eval::EvalArgs),
     /// Train and evaluate agents x envs x seeds and write the success table.
     Bench(commands::bench::BenchArgs),
+    /// Write the HTML report (charts, table) of a bench or run directory.
+    Report(commands::report::ReportArgs),
     /// List agents, or print an agent's default config.
     Agents { name: Option<String> },
     /// List or show training presets.
@@ -86,6 +88,7 @@ fn main() -> ExitCode {
         Command::Train(args) => commands::train::run(args, &registry),
         Command::Eval(args) => commands::eval::run(args, &registry),
         Command::Bench(args) => commands::bench::run(args, &registry, &cli.maze_file),
+        Command::Report(args) => commands::report::run(args, &registry),
         Command::Agents { name } => commands::agents::run_agents(name),
         Command::Presets { command } => commands::agents::run_presets(command),
     });

@@ -243,3 +243,13 @@ pub struct MetricsRow {
     pub split: String,
     pub metrics: BTreeMap<String, f64>,
 }
+
+/// The rows of a run's `metrics.jsonl` (none when it has none yet); a torn last line, from a
+/// run killed while writing it, is dropped.
+pub fn read_metrics(path: &Path) -> Result<Vec<MetricsRow>> {
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(text.lines().filter(|l| !l.trim().is_empty()).filter_map(|l| serde_json::from_str::<MetricsRow>(l).ok()).collect())
+}

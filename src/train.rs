@@ -22,7 +22,7 @@ use waymark_registry::Registry;
 use crate::evaluate::{Summary, run_episodes};
 use crate::progress::Progress;
 use crate::record::Recorder;
-use crate::run::{MetricsRow, RunFile, agent_context, checkpoints, load_agent, preset_dataset, save_checkpoint, streams};
+use crate::run::{MetricsRow, RunFile, agent_context, checkpoints, load_agent, preset_dataset, read_metrics, save_checkpoint, streams};
 
 /// What to train.
 #[derive(Clone, Debug)]
@@ -102,6 +102,8 @@ fn prepare_run(req: &TrainRequest, registry: &Registry, show_progress: bool) -> 
     Ok(run)
 }
 
+/// The split of the rows of the training metrics, means over each logging interval.
+pub const TRAIN_SPLIT: &str = "train";
 /// The split of the rows of the evaluations at [`Preset::eval_at`].
 pub const EVAL_SPLIT: &str = "eval";
 
@@ -117,13 +119,8 @@ pub struct CurvePoint {
 
 /// The run's learning curve so far: its `eval` rows in `metrics.jsonl`, by step.
 pub fn learning_curve(dir: &Path) -> Result<Vec<CurvePoint>> {
-    let path = dir.join("metrics.jsonl");
-    if !path.exists() {
-        return Ok(Vec::new());
-    }
-    let mut curve: Vec<CurvePoint> = std::fs::read_to_string(&path)?
-        .lines()
-        .filter_map(|l| serde_json::from_str::<MetricsRow>(l).ok())
+    let mut curve: Vec<CurvePoint> = read_metrics(&dir.join("metrics.jsonl"))?
+        .into_iter()
         .filter(|r| r.split == EVAL_SPLIT)
         .map(|r| {
             let get = |k: &str| r.metrics.get(k).copied().unwrap_or(f64::NAN);
@@ -150,13 +147,8 @@ fn truncate_metrics(path: &Path, step: Option<u64>) -> Result<Vec<MetricsRow>> {
     if !path.exists() {
         return Ok(Vec::new());
     }
-    let text = std::fs::read_to_string(path)?;
-    let rows: Vec<MetricsRow> = text
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .filter_map(|l| serde_json::from_str::<MetricsRow>(l).ok()) // a torn last line is dropped
-        .filter(|r| step.is_some_and(|s| r.split.starts_with(PREPARE_SPLIT) || r.step <= s))
-        .collect();
+    let rows: Vec<MetricsRow> =
+        read_metrics(path)?.into_iter().filter(|r| step.is_some_and(|s| r.split.starts_with(PREPARE_SPLIT) || r.step <= s)).collect();
     let mut out = String::new();
     for r in &rows {
         out.push_str(&serde_json::to_string(r)?);
@@ -246,7 +238,7 @@ pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Re
             let mut means: BTreeMap<String, f64> = sums.iter().map(|(k, v)| (k.clone(), v / count as f64)).collect();
             means.insert("steps_per_second".into(), count as f64 / interval_start.elapsed().as_secs_f64());
             last_train = means.clone();
-            new_rows.push(MetricsRow { step: done, split: "train".into(), metrics: means });
+            new_rows.push(MetricsRow { step: done, split: TRAIN_SPLIT.into(), metrics: means });
             sums.clear();
             count = 0;
             interval_start = Instant::now();

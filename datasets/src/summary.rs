@@ -92,7 +92,8 @@ fn goals_per_trajectory(d: &Dataset) -> Option<f64> {
     Some((changes + d.num_trajectories()) as f64 / d.num_trajectories() as f64)
 }
 
-fn coverage(d: &Dataset, grid: &MazeGrid) -> Coverage {
+/// How often the torso of `d` visited each cell of `grid`.
+pub fn coverage(d: &Dataset, grid: &MazeGrid) -> Coverage {
     let mut visits = vec![vec![0u64; grid.cols()]; grid.rows()];
     let mut rows_outside = 0;
     for i in 0..d.rows() {

@@ -9,5 +9,6 @@ pub mod envs;
 pub mod eval;
 pub mod maze;
 pub mod replay;
+pub mod report;
 pub mod rollout;
 pub mod train;

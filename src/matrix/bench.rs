@@ -107,6 +107,7 @@ fn run_cells(opts: &BenchOptions, registry: &Registry, log: &dyn Fn(&str)) -> Re
                 None => learning_curve(&run_dir)?,
                 Some(_) => eval_curve(&run_dir, eval_env.clone(), registry)?,
             },
+            paths: report.paths,
         };
         write_cell(out, &result)?;
         log(&format!(

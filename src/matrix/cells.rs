@@ -42,6 +42,10 @@ pub struct CellResult {
     /// cell's own numbers are the final evaluation's.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub curve: Vec<crate::train::CurvePoint>,
+    /// A few of the final evaluation's episode paths, for reports
+    /// ([`crate::evaluate::PATHS_KEPT`]); empty in cells written before they were kept.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub paths: Vec<crate::evaluate::EpisodePath>,
 }
 
 impl CellResult {

@@ -131,6 +131,7 @@ mod tests {
             run_dir: format!("runs/{agent}/{env}/{seed}"),
             commit: Some("abc123".into()),
             curve: Vec::new(),
+            paths: Vec::new(),
         }
     }
 
@@ -547,6 +548,24 @@ mod tests {
         assert_eq!(bootstrap_ci95(&[(50.0, 10)]), Some([lo, hi]));
         // Seeds at 0, 0 and 100 %: all three drawn at 0 % happens 30 % of the time, at 100 % 3.7 %.
         assert_eq!(bootstrap_ci95(&[(0.0, 1000), (0.0, 1000), (100.0, 1000)]), Some([0.0, 100.0]));
+    }
+
+    #[test]
+    fn iqm_trims_a_quarter_at_each_end_and_bootstraps_within_envs() {
+        assert_eq!(iqm(&[]), None);
+        // scipy.stats.trim_mean([0, 10, 20, 30, 100, 40, 50, 60], 0.25) == 35.0: 0, 10 and 60, 100 cut.
+        assert_eq!(iqm(&[0.0, 10.0, 20.0, 30.0, 100.0, 40.0, 50.0, 60.0]), Some(35.0));
+        // Fewer than four values cut nothing.
+        assert_eq!(iqm(&[0.0, 30.0, 90.0]), Some(40.0));
+        assert_eq!(iqm_ci95(&[vec![], vec![]]), None);
+        // Every run equal: a point interval. One broken seed barely moves the IQM.
+        assert_eq!(iqm_ci95(&[vec![50.0; 3], vec![50.0; 3]]), Some((50.0, [50.0, 50.0])));
+        let (point, [lo, hi]) = iqm_ci95(&[vec![40.0, 50.0, 60.0, 0.0], vec![45.0, 55.0, 50.0, 50.0]]).unwrap();
+        // Sorted: 0, 40, 45, 50, 50, 50, 55, 60; the middle four average 48.75.
+        assert_eq!(point, 48.75);
+        assert!(lo <= point && point <= hi && lo >= 0.0 && hi <= 60.0, "[{lo}, {hi}]");
+        // An env without scores is skipped, not counted as zeros.
+        assert_eq!(iqm_ci95(&[vec![], vec![80.0, 80.0]]), Some((80.0, [80.0, 80.0])));
     }
 
     #[test]

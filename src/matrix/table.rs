@@ -56,9 +56,51 @@ pub fn bootstrap_ci95(seeds: &[(f64, usize)]) -> Option<[f64; 2]> {
             total / seeds.len() as f64
         })
         .collect();
-    means.sort_by(f64::total_cmp);
-    let at = |q: f64| means[((means.len() - 1) as f64 * q).round() as usize];
-    Some([at(0.025), at(0.975)])
+    Some(central_95(&mut means))
+}
+
+/// The 2.5th and 97.5th percentiles of bootstrap replicates (sorted in place).
+fn central_95(replicates: &mut [f64]) -> [f64; 2] {
+    replicates.sort_by(f64::total_cmp);
+    let at = |q: f64| replicates[((replicates.len() - 1) as f64 * q).round() as usize];
+    [at(0.025), at(0.975)]
+}
+
+/// The interquartile mean of `values`: the mean of the middle half, after cutting
+/// `floor(n / 4)` values at each end (scipy's `trim_mean(x, 0.25)`, which rliable's IQM calls).
+/// Robust to one lucky or broken seed, yet uses half the runs, unlike the median. `None` for no
+/// values.
+pub fn iqm(values: &[f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let cut = sorted.len() / 4;
+    let middle = &sorted[cut..sorted.len() - cut];
+    Some(middle.iter().sum::<f64>() / middle.len() as f64)
+}
+
+/// An agent's aggregate over envs, as rliable reports it: the IQM of every run's score (all
+/// seeds of all envs) and its 95% stratified-bootstrap interval, which redraws the seeds within
+/// each env (rliable's `StratifiedBootstrap`), so envs with more seeds do not crowd the others
+/// out of a replicate. `per_env` holds each env's seed scores; envs without any are skipped.
+/// `None` when no env has a score.
+pub fn iqm_ci95(per_env: &[Vec<f64>]) -> Option<(f64, [f64; 2])> {
+    let envs: Vec<&Vec<f64>> = per_env.iter().filter(|s| !s.is_empty()).collect();
+    let point = iqm(&envs.iter().flat_map(|s| s.iter().copied()).collect::<Vec<_>>())?;
+    let mut rng = rng_from_seed(BOOTSTRAP_SEED);
+    let mut replicate = Vec::new();
+    let mut iqms: Vec<f64> = (0..BOOTSTRAP_REPLICATES)
+        .map(|_| {
+            replicate.clear();
+            for scores in &envs {
+                replicate.extend((0..scores.len()).map(|_| scores[rng.random_range(0..scores.len())]));
+            }
+            iqm(&replicate).expect("a replicate has the scores' count")
+        })
+        .collect();
+    Some((point, central_95(&mut iqms)))
 }
 
 /// One seed's success in a [`TableEntry`].
@@ -253,40 +295,56 @@ impl Table {
         self.entries.iter().fold((0, 0), |(n, p), e| (n + e.n, p + e.planned))
     }
 
-    /// The paper-style Markdown table, `| env | gcbc | hiql |`, then a caption line saying what
-    /// the numbers are.
-    pub fn to_markdown(&self) -> String {
+    /// The table's text, row by row: the header (`env`, `updates` when there are learning
+    /// curves, the agents), then per env one row per budget and the final row, each cell an
+    /// entry's rendering. The Markdown and HTML tables are both made from these rows.
+    pub fn rows(&self) -> (Vec<String>, Vec<Vec<String>>) {
         let agents = self.agents.len();
-        let mut md = String::new();
-        if self.budgets.is_empty() {
-            md.push_str(&format!("| env | {} |\n|---|{}\n", self.agents.join(" | "), "---|".repeat(agents)));
-        } else {
-            md.push_str(&format!("| env | updates | {} |\n|---|---|{}\n", self.agents.join(" | "), "---|".repeat(agents)));
+        let mut header = vec!["env".to_string()];
+        if !self.budgets.is_empty() {
+            header.push("updates".to_string());
         }
+        header.extend(self.agents.iter().cloned());
+        let mut rows = Vec::new();
         for (row, env) in self.envs.iter().enumerate() {
             let entries = &self.entries[row * agents..(row + 1) * agents];
-            let finals: Vec<String> = entries.iter().map(TableEntry::render).collect();
+            let finals = entries.iter().map(TableEntry::render);
             if self.budgets.is_empty() {
-                md.push_str(&format!("| {env} | {} |\n", finals.join(" | ")));
+                rows.push(std::iter::once(env.clone()).chain(finals).collect());
                 continue;
             }
             for (k, budget) in self.budgets.iter().enumerate() {
-                let cells: Vec<String> = entries.iter().map(|e| e.curve[k].render(e.planned)).collect();
-                md.push_str(&format!("| {env} | {budget} | {} |\n", cells.join(" | ")));
+                let cells = entries.iter().map(|e| e.curve[k].render(e.planned));
+                rows.push([env.clone(), budget.to_string()].into_iter().chain(cells).collect());
             }
             let last = self.final_steps.map_or("final".to_string(), |s| format!("{s} (final)"));
-            md.push_str(&format!("| {env} | {last} | {} |\n", finals.join(" | ")));
+            rows.push([env.clone(), last].into_iter().chain(finals).collect());
         }
+        (header, rows)
+    }
+
+    /// What the numbers of the table are, in one sentence (Markdown).
+    pub fn caption(&self) -> String {
         let (done, planned) = self.progress();
-        md.push_str(&format!(
-            "{}Success rate (%), mean ± sample std over {} seed{} [95% bootstrap interval over seeds and episodes], \
-             preset `{}`; {done}/{planned} cells finished. `(n/{})`: only n seeds finished; {MISSING}: none.\n",
-            "\n",
+        format!(
+            "Success rate (%), mean ± sample std over {} seed{} [95% bootstrap interval over seeds and episodes], \
+             preset `{}`; {done}/{planned} cells finished. `(n/{})`: only n seeds finished; {MISSING}: none.",
             self.seeds.len(),
             if self.seeds.len() == 1 { "" } else { "s" },
             self.preset,
             self.seeds.len()
-        ));
+        )
+    }
+
+    /// The paper-style Markdown table, `| env | gcbc | hiql |`, then a caption line saying what
+    /// the numbers are.
+    pub fn to_markdown(&self) -> String {
+        let (header, rows) = self.rows();
+        let mut md = format!("| {} |\n|{}\n", header.join(" | "), "---|".repeat(header.len()));
+        for row in rows {
+            md.push_str(&format!("| {} |\n", row.join(" | ")));
+        }
+        md.push_str(&format!("\n{}\n", self.caption()));
         md
     }
 
