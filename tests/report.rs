@@ -121,4 +121,32 @@ fn a_bench_report_renders_every_chart_in_a_real_browser() {
     assert!(single["charts"].as_array().unwrap().iter().any(|c| c == "paths-pointmaze-medium-navigate-v0-gcbc"), "{single}");
     let err = stderr(&waymark(&tmp.0, &["report", tmp.0.to_str().unwrap()]));
     assert!(err.contains("neither a bench directory"), "{err}");
+    // Several directories make one page, each chart named after its directory.
+    let err = stderr(&waymark(&tmp.0, &["report", bench_s, run.to_str().unwrap()]));
+    assert!(err.contains("needs --out"), "{err}");
+    let both = tmp.0.join("both.html");
+    let joint = json(&waymark(&tmp.0, &["report", bench_s, run.to_str().unwrap(), "--out", both.to_str().unwrap(), "--json"]));
+    let names: Vec<&str> = joint["charts"].as_array().unwrap().iter().map(|c| c.as_str().unwrap()).collect();
+    assert!(names.contains(&"bench-aggregate-iqm") && names.contains(&"gcbc__pointmaze-medium-navigate-v0__seed0-aggregate-iqm"), "{names:?}");
+    let html = std::fs::read_to_string(&both).unwrap();
+    assert_eq!(html.matches("<section class=\"report\">").count(), 2);
+
+    // Damaged cell files: a report or a clear error naming the file, never a crash.
+    let cell = bench.join(format!("cells/gcivl__{env}__seed1.json"));
+    let original = std::fs::read(&cell).unwrap();
+    let mut refused = 0;
+    for (k, bytes) in waymark_base::rng::mutations(&original, 30, 5).into_iter().enumerate() {
+        std::fs::write(&cell, &bytes).unwrap();
+        let out = waymark(&tmp.0, &["report", bench_s]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        match out.status.code() {
+            Some(0) => {}
+            Some(1) => {
+                assert!(err.starts_with("error: ") && err.contains("gcivl__"), "copy {k}: {err}");
+                refused += 1;
+            }
+            other => panic!("copy {k} ended with {other:?}: {err}"),
+        }
+    }
+    assert!(refused > 10, "{refused}");
 }

@@ -1,9 +1,9 @@
-//! `waymark report DIR [--out report.html] [--png DIR]`: the HTML report of a bench directory
-//! or a run (`waymark::report`).
+//! `waymark report DIR... [--out report.html] [--png DIR]`: the HTML report of bench
+//! directories or runs (`waymark::report`), one page for all of them.
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use waymark::report;
@@ -12,9 +12,11 @@ use waymark_registry::Registry;
 
 #[derive(Args, Clone)]
 pub struct ReportArgs {
-    /// A bench directory (`waymark bench --out`) or a run directory (`waymark train --out`).
-    pub dir: PathBuf,
-    /// Where to write the page (default: `DIR/report.html`).
+    /// Bench directories (`waymark bench --out`) or run directories (`waymark train --out`),
+    /// shown one after the other.
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// Where to write the page (default: `DIR/report.html` for one directory; needed for several).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
     /// Also write each chart as `DIR/<chart>.png`.
@@ -26,23 +28,27 @@ pub struct ReportArgs {
 }
 
 pub fn run(args: ReportArgs, registry: &Registry) -> Result<()> {
-    let report = report::load(&args.dir, registry)?;
-    let out = args.out.unwrap_or_else(|| args.dir.join("report.html"));
-    let html = report.to_html();
+    let out = match (&args.out, args.dirs.as_slice()) {
+        (Some(out), _) => out.clone(),
+        (None, [dir]) => dir.join("report.html"),
+        (None, _) => bail!("a report of several directories needs --out FILE"),
+    };
+    let reports = args.dirs.iter().map(|dir| report::load(dir, registry)).collect::<Result<Vec<_>>>()?;
+    let html = report::page(&reports);
     write_atomic(&out, html.as_bytes()).with_context(|| format!("writing {}", out.display()))?;
-    let charts = report.charts();
+    let charts = report::charts(&reports);
+    let notes: Vec<&String> = reports.iter().flat_map(|r| &r.notes).collect();
     let pngs = match &args.png {
         Some(dir) => report::png::write_pngs(&charts, dir)?,
         None => Vec::new(),
     };
     if args.json {
-        let doc =
-            serde_json::json!({ "html": out, "charts": charts.iter().map(|c| &c.name).collect::<Vec<_>>(), "png": pngs, "notes": report.notes });
+        let doc = serde_json::json!({ "html": out, "charts": charts.iter().map(|c| &c.name).collect::<Vec<_>>(), "png": pngs, "notes": notes });
         println!("{}", serde_json::to_string_pretty(&doc)?);
         return Ok(());
     }
     println!("{}: {} charts, {:.0} kB", out.display(), charts.len(), html.len() as f64 / 1e3);
-    for note in &report.notes {
+    for note in &notes {
         println!("  note: {note}");
     }
     if let Some(dir) = &args.png {

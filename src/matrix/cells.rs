@@ -70,6 +70,10 @@ impl CellResult {
         if let Some(p) = self.curve.iter().find(|p| !fraction(p.success_rate)) {
             bail!("cell {} has success rate {} at step {}, not in [0, 1]", self.cell(), p.success_rate, p.steps);
         }
+        for path in &self.paths {
+            let finite = path.goal_xy.iter().all(|v| v.is_finite()) && path.xy.iter().flatten().all(|v| v.is_finite());
+            ensure!(finite, "cell {} has a non-finite position in the path of episode {}", self.cell(), path.episode);
+        }
         Ok(())
     }
 }

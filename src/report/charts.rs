@@ -17,7 +17,7 @@ pub struct Chart {
 }
 
 /// A file-name part for `name`: letters, digits, `-` and `.` kept, anything else `_`.
-fn file_part(name: &str) -> String {
+pub fn file_part(name: &str) -> String {
     name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '.' { c } else { '_' }).collect()
 }
 

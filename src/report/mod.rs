@@ -267,21 +267,17 @@ impl Report {
         self.cells.iter().find(|c| c.cell() == cell)
     }
 
-    /// Every chart of the page, in page order.
+    /// Every chart of this report, in page order.
     pub fn charts(&self) -> Vec<Chart> {
         self.sections().into_iter().flat_map(|s| s.charts).collect()
     }
 
-    /// The page: one HTML file with every chart inline, no script, nothing loaded.
-    pub fn to_html(&self) -> String {
+    /// This report's part of a page: its source, what it holds, its notes, its sections and
+    /// its table.
+    fn to_html(&self) -> String {
         let t = &self.table;
         let (done, planned) = t.progress();
-        let title = format!("waymark report: {}", self.source.display());
-        let mut html = format!(
-            "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n<h1>{}</h1>\n",
-            esc(&title),
-            esc(&title)
-        );
+        let mut html = format!("<section class=\"report\">\n<h2>{}</h2>\n", esc(&self.source.display().to_string()));
         html += &format!(
             "<p class=\"summary\">{} agent{} × {} env{} × {} seed{}, preset <code>{}</code>: {done} of {planned} cells finished.</p>\n",
             t.agents.len(),
@@ -296,21 +292,21 @@ impl Report {
             html += &format!("<p class=\"note\">{}</p>\n", esc(note));
         }
         for section in self.sections() {
-            html += &format!("<section>\n<h2>{}</h2>\n<p>{}</p>\n<div class=\"charts\">\n", section.title, esc(&section.about));
+            html += &format!("<h3>{}</h3>\n<p>{}</p>\n<div class=\"charts\">\n", section.title, esc(&section.about));
             for chart in &section.charts {
                 html += &chart.svg;
                 html.push('\n');
             }
-            html += "</div>\n</section>\n";
+            html += "</div>\n";
         }
         html += &self.table_html();
-        html += "</body>\n</html>\n";
+        html += "</section>\n";
         html
     }
 
     fn table_html(&self) -> String {
         let (header, rows) = self.table.rows();
-        let mut html = String::from("<section>\n<h2>Table</h2>\n<table class=\"results\">\n<thead><tr>");
+        let mut html = String::from("<h3>Table</h3>\n<table class=\"results\">\n<thead><tr>");
         for h in &header {
             html += &format!("<th>{}</th>", esc(h));
         }
@@ -323,9 +319,41 @@ impl Report {
             }
             html += "</tr>\n";
         }
-        html += &format!("</tbody>\n</table>\n<p>{}</p>\n</section>\n", esc(&self.table.caption()));
+        html += &format!("</tbody>\n</table>\n<p>{}</p>\n", esc(&self.table.caption()));
         html
     }
+}
+
+/// The page of `reports` (one per directory, in order): one HTML file with every chart inline,
+/// no script, nothing loaded.
+pub fn page(reports: &[Report]) -> String {
+    let sources: Vec<String> = reports.iter().map(|r| r.source.display().to_string()).collect();
+    let title = format!("waymark report: {}", sources.join(", "));
+    let mut html = format!(
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n<h1>{}</h1>\n",
+        esc(&title),
+        esc(&title)
+    );
+    for report in reports {
+        html += &report.to_html();
+    }
+    html += "</body>\n</html>\n";
+    html
+}
+
+/// Every chart of `reports`, in page order; with several reports each chart's name starts with
+/// its directory's name, so their PNG files stay apart.
+pub fn charts(reports: &[Report]) -> Vec<Chart> {
+    let prefix = |r: &Report| {
+        if reports.len() > 1 { format!("{}-", charts::file_part(&r.source.file_name().unwrap_or_default().to_string_lossy())) } else { String::new() }
+    };
+    reports
+        .iter()
+        .flat_map(|r| {
+            let prefix = prefix(r);
+            r.charts().into_iter().map(move |c| Chart { name: format!("{prefix}{}", c.name), svg: c.svg })
+        })
+        .collect()
 }
 
 fn plural(n: usize) -> &'static str {
@@ -333,7 +361,8 @@ fn plural(n: usize) -> &'static str {
 }
 
 const STYLE: &str = "body{font-family:'DejaVu Sans',Helvetica,Arial,sans-serif;margin:24px;color:#222;max-width:1400px}\
-h1{font-size:20px}h2{font-size:16px;margin-top:28px;border-bottom:1px solid #ddd}\
+h1{font-size:20px}h2{font-size:18px;margin-top:32px;border-bottom:2px solid #bbb}\
+h3{font-size:15px;margin-top:24px;border-bottom:1px solid #ddd}\
 .charts{display:flex;flex-wrap:wrap;gap:12px}.chart{border:1px solid #eee}\
 .note{color:#8a5a00;background:#fff6e0;padding:6px 10px}\
 table.results{border-collapse:collapse;font-size:13px}table.results th,table.results td{border:1px solid #ddd;padding:4px 8px;text-align:left}\
