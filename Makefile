@@ -8,16 +8,20 @@ setup: $(MUJOCO_LIB)
 $(MUJOCO_LIB): scripts/setup-mujoco.sh
 	./scripts/setup-mujoco.sh
 
-# Roll out the scripted oracle on AntMaze-Medium (a rerun recording), then the learning
-# pipeline on the `demo` preset: collect a small diverse dataset (cached), train GCBC and QPHIL
-# on two seeds each, evaluate, print the success table, and record one run of each.
+# The README's first command, about 15 minutes after the build on 2 cores: the scripted oracle
+# on AntMaze-Medium (a rerun recording); GCBC, GCIVL and QPHIL trained on PointMaze-Medium
+# navigate data and evaluated on its 50 Random pairs (2 seeds); GCIVL on AntMaze-Medium
+# navigate data, evaluated on D4RL's task and the Random pairs (1 seed); one evaluation of each
+# maze recorded; the tables printed, and all of it in out/report.html.
 demo: setup
 	cargo build --release --bin waymark
 	mkdir -p out
 	./target/release/waymark rollout antmaze-medium-v0 --policy oracle --episodes 20 --record out/demo.rrd
-	./target/release/waymark bench --agents gcbc,qphil --envs antmaze-medium-diverse-v0 --seeds 0..2 --preset demo --out out/demo-bench
-	./target/release/waymark eval out/demo-bench/runs/gcbc__antmaze-medium-diverse-v0__seed0 --record out/demo-eval.rrd
-	./target/release/waymark eval out/demo-bench/runs/qphil__antmaze-medium-diverse-v0__seed0 --record out/demo-qphil.rrd
+	./target/release/waymark bench --agents gcbc,gcivl,qphil --envs random-pointmaze-medium-v0@pointmaze-medium-navigate-v0 --seeds 0..2 --preset demo-point --out out/demo-point
+	./target/release/waymark bench --agents gcivl --envs antmaze-medium-navigate-v0,random-antmaze-medium-v0@antmaze-medium-navigate-v0 --seeds 0 --preset demo-ant --out out/demo-ant
+	./target/release/waymark eval out/demo-ant/runs/gcivl__antmaze-medium-navigate-v0__seed0 --record out/demo-eval.rrd
+	./target/release/waymark eval out/demo-point/runs/qphil__pointmaze-medium-navigate-v0__seed0 --env random-pointmaze-medium-v0 --record out/demo-qphil.rrd
+	./target/release/waymark report out/demo-point out/demo-ant --out out/report.html
 
 test: setup
 	cargo test --workspace

@@ -1,7 +1,7 @@
 //! Training budgets as data: `smoke` (seconds, for tests), `quick` (30k steps at the paper's
 //! sizes: minutes for the BC agents on two cores, hours for the value-based ones), `paper`
-//! (the reference's 1M steps at batch 1024 with the paper's network sizes), `demo` (the README
-//! demo).
+//! (the reference's 1M steps at batch 1024 with the paper's network sizes), `demo-point` and
+//! `demo-ant` (the README demo's two benches).
 //! `waymark presets show NAME` prints one; `--preset FILE.toml` reads a user's.
 
 use serde::{Deserialize, Serialize};
@@ -58,11 +58,12 @@ pub struct PresetDataset {
 }
 
 /// The built-in presets, as TOML text (what `waymark presets show` prints).
-pub const BUILTIN: [(&str, &str); 4] = [
+pub const BUILTIN: [(&str, &str); 5] = [
     ("smoke", include_str!("../presets/smoke.toml")),
     ("quick", include_str!("../presets/quick.toml")),
     ("paper", include_str!("../presets/paper.toml")),
-    ("demo", include_str!("../presets/demo.toml")),
+    ("demo-point", include_str!("../presets/demo-point.toml")),
+    ("demo-ant", include_str!("../presets/demo-ant.toml")),
 ];
 
 impl Preset {
@@ -177,7 +178,7 @@ mod tests {
 
     #[test]
     fn builtin_presets_parse_and_scale_up() {
-        let [smoke, quick, paper, _demo] = ["smoke", "quick", "paper", "demo"].map(|n| Preset::load(n).unwrap());
+        let [smoke, quick, paper, _, _] = ["smoke", "quick", "paper", "demo-point", "demo-ant"].map(|n| Preset::load(n).unwrap());
         assert!(smoke.train_steps < quick.train_steps && quick.train_steps < paper.train_steps);
         assert_eq!((paper.train_steps, paper.batch_size), (1_000_000, 1024));
         assert_eq!((paper.actor_hidden.clone(), paper.value_hidden.clone()), (None, None));
