@@ -103,7 +103,7 @@ fn a_bench_report_renders_every_chart_in_a_real_browser() {
     assert_eq!(count(&dom, "cell"), 26);
     assert_eq!(count(&dom, "path"), 2 * 6, "the first seed's six episodes per agent");
     assert!(dom.contains("<table class=\"results\">") && dom.contains("<th>pointmaze-medium-navigate-v0</th>"));
-    // The whole page as a picture (looked at by hand once: docs/report.md), and every chart as a
+    // The whole page as a picture (looked at by hand: the README's report section), and every chart as a
     // PNG, none blank.
     let shot = tmp.0.join("report.png");
     headless(&tmp.0, &page, &["--window-size=1400,3000", &format!("--screenshot={}", shot.display())]);

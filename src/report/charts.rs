@@ -34,7 +34,7 @@ pub fn success_bars(table: &Table, env: &str) -> Chart {
     let agents = &table.agents;
     // At least wide enough for the env's name as the caption.
     let width = (90.0 + 56.0 * agents.len() as f64).max(60.0 + 7.5 * env.len() as f64);
-    let mut canvas = Canvas::new(width, 270.0);
+    let mut canvas = Canvas::new(width, 252.0);
     let axes = Axes::new([56.0, 30.0, width - 12.0, 200.0], [0.0, agents.len() as f64], [0.0, 100.0]);
     axes.draw(&mut canvas, "", "success (%)", false);
     let slot = |k: usize| axes.x(k as f64 + 0.5);
@@ -187,9 +187,11 @@ pub fn loss_curves(env: &str, agent: &str, agent_index: usize, metric: &str, run
         band.extend(extreme(f64::min, f64::INFINITY).into_iter().rev());
         canvas.polygon(&band, colour(agent_index), r#"fill-opacity="0.15""#);
     }
+    // Several runs: thin and light under their bold mean; a single run is the curve itself.
+    let (width, opacity) = if series.len() > 1 { (1.0, 0.45) } else { (2.0, 1.0) };
     for (name, s) in &series {
-        let attrs = format!(r#"class="run-curve" data-run="{}" stroke-opacity="0.45""#, esc(name));
-        canvas.polyline(&finite(s), colour(agent_index), 1.0, &attrs, Some(name));
+        let attrs = format!(r#"class="run-curve" data-run="{}" stroke-opacity="{opacity}""#, esc(name));
+        canvas.polyline(&finite(s), colour(agent_index), width, &attrs, Some(name));
     }
     if series.len() > 1 && !common.is_empty() {
         let mean: Vec<[f64; 2]> = common.iter().map(|(s, v)| clamp([*s, v.iter().sum::<f64>() / v.len() as f64])).collect();
