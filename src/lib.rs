@@ -6,10 +6,12 @@
 //!   protocol,
 //! - [`matrix`]: benches of agents x envs x seeds (plan, shards, cells, table, the runner),
 //! - [`report`]: the HTML report of a bench or run, [`record`]: rerun recordings,
-//!   [`progress`]: progress bars and log lines.
+//!   [`progress`]: progress bars and log lines, [`preempt`]: stopping cleanly on a scheduler's
+//!   signal.
 
 pub mod evaluate;
 pub mod matrix;
+pub mod preempt;
 pub mod progress;
 pub mod record;
 pub mod report;

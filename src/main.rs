@@ -78,6 +78,10 @@ fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(e) => e.exit(),
     };
+    // Training and benches stop at a checkpoint on Slurm's SIGTERM or SIGUSR1 (waymark::preempt).
+    if matches!(cli.command, Command::Train(_) | Command::Bench(_)) {
+        waymark::preempt::install();
+    }
     let result = waymark_registry::Registry::load(&cli.maze_file).map_err(anyhow::Error::from).and_then(|registry| match cli.command {
         Command::Envs { command } => commands::envs::run(command, &registry),
         Command::Maze { command } => commands::maze::run(command, &registry),
@@ -94,6 +98,10 @@ fn main() -> ExitCode {
     });
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if waymark::preempt::is_preempted(&e) => {
+            eprintln!("{e:#}");
+            ExitCode::from(waymark::preempt::EXIT_CODE)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

@@ -270,9 +270,15 @@ pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Re
         }
         // The learning curve's steps get a checkpoint, kept, so other envs can be evaluated
         // there later (a bench's EVAL@TRAIN cells).
-        if done % preset.checkpoint_every == 0 || done == preset.train_steps || preset.eval_at.contains(&done) {
+        // A scheduler's signal (crate::preempt) gets a checkpoint at this step too.
+        let signal = crate::preempt::requested();
+        if done % preset.checkpoint_every == 0 || done == preset.train_steps || preset.eval_at.contains(&done) || signal.is_some() {
             metrics_file.flush()?;
             save_checkpoint(dir, agent.as_ref(), run.agent.name(), done, run_seconds(), &preset.eval_at)?;
+        }
+        if let Some(signal) = signal.filter(|_| done < preset.train_steps) {
+            bar.finish();
+            return Err(crate::preempt::Preempted { signal, step: Some(done) }.into());
         }
     }
     bar.finish();

@@ -495,3 +495,81 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
         assert!(entities.keys().any(|k| k.starts_with("/episodes/") && k.ends_with(&format!("/{kind}"))), "no {kind}: {:?}", entities.keys());
     }
 }
+
+/// Sends `signal` to the process `pid`.
+fn send(pid: u32, signal: i32) {
+    // SAFETY: kill has no memory effects.
+    assert_eq!(unsafe { libc::kill(pid as i32, signal) }, 0, "kill failed");
+}
+
+/// Waits until the run `dir` has logged its first training row, so a signal lands in training.
+fn wait_for_training(dir: &std::path::Path) {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !std::fs::read_to_string(dir.join("metrics.jsonl")).is_ok_and(|m| m.contains("\"split\":\"train\"")) {
+        assert!(Instant::now() < deadline, "{} logged no training row", dir.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_schedulers_signal_stops_training_at_a_checkpoint_that_resumes_bit_identically() {
+    let tmp = TempDir::new("signal");
+    let preset = tiny_preset(&tmp, 1500);
+    let args = |out: &str| -> Vec<String> {
+        ["train", "gcbc", "--env", "antmaze-medium-diverse-v0", "--preset", &preset, "--out", out, "--json"].map(String::from).to_vec()
+    };
+    let straight = tmp.0.join("straight");
+    json(&waymark(&tmp.0, &args(straight.to_str().unwrap()).iter().map(String::as_str).collect::<Vec<_>>()));
+
+    // Slurm's time limit: SIGTERM. The run checkpoints the step it is at and exits with 75.
+    let stopped = tmp.0.join("stopped");
+    let child = Command::new(env!("CARGO_BIN_EXE_waymark"))
+        .env("WAYMARK_DATA", &tmp.0)
+        .args(args(stopped.to_str().unwrap()))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_training(&stopped);
+    send(child.id(), libc::SIGTERM);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(75), "{err}");
+    let step: u64 = err.split("stopped by SIGTERM after ").nth(1).and_then(|r| r.split(' ').next()).and_then(|s| s.parse().ok()).expect(&err);
+    assert!((50..1500).contains(&step), "{err}");
+    assert!(stopped.join(format!("checkpoints/step-{step:09}.safetensors")).exists(), "no checkpoint at step {step}");
+    let resumed = json(&waymark(&tmp.0, &args(stopped.to_str().unwrap()).iter().map(String::as_str).collect::<Vec<_>>()));
+    assert_eq!(resumed["resumed_from"].as_u64(), Some(step));
+    let last = "checkpoints/step-000001500.safetensors";
+    let (a, _) = checkpoint::load(&straight.join(last)).unwrap();
+    let (b, _) = checkpoint::load(&stopped.join(last)).unwrap();
+    for (name, tensor) in &a {
+        let values = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(values(tensor), values(&b[name]), "{name} differs after the signal");
+    }
+
+    // Preemption's warning, SIGUSR1, to a bench running two jobs: it reaches both, each
+    // checkpoints, and the rerun finishes the table.
+    let bench = tmp.0.join("bench");
+    let bench_args = ["bench", "--agents", "gcbc", "--envs", "antmaze-medium-diverse-v0", "--seeds", "0..2", "--preset", &preset, "--jobs", "2"];
+    let child = Command::new(env!("CARGO_BIN_EXE_waymark"))
+        .env("WAYMARK_DATA", &tmp.0)
+        .args(bench_args)
+        .arg("--out")
+        .arg(&bench)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    for seed in 0..2 {
+        wait_for_training(&bench.join(format!("runs/gcbc__antmaze-medium-diverse-v0__seed{seed}")));
+    }
+    send(child.id(), libc::SIGUSR1);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(75), "{err}");
+    assert_eq!(err.matches("stopped by SIGUSR1 after").count(), 2, "both jobs checkpointed: {err}");
+    let rerun = waymark(&tmp.0, &[&bench_args[..], &["--out", bench.to_str().unwrap()]].concat());
+    assert!(rerun.status.success(), "{}", String::from_utf8_lossy(&rerun.stderr));
+    assert!(std::fs::read_to_string(bench.join("table.md")).unwrap().contains("2/2 cells finished"));
+}

@@ -75,8 +75,18 @@ pub fn collect_or_reuse(
     on_episode: &(dyn Fn() + Sync),
 ) -> Result<Option<CollectStats>, DatasetError> {
     if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| DatasetError::file(dir, format!("cannot create the dataset directory: {e}")))?;
         waymark_base::atomic::remove_stale_temps(dir).map_err(|e| DatasetError::file(dir, format!("cannot clean up old temporary files: {e}")))?;
     }
+    if !force && is_reusable(path, env_id, env, settings) {
+        return Ok(None);
+    }
+    // One collector per file, across processes and (on a file system with locks) hosts: the
+    // tasks of a job array that start with a cold cache wait here for the first, then reuse
+    // its file. The lock goes when the file closes, even if the process is killed.
+    let lock_path = path.with_extension("lock");
+    let lock = std::fs::File::create(&lock_path).map_err(|e| DatasetError::file(&lock_path, format!("cannot create the collection lock: {e}")))?;
+    lock.lock().map_err(|e| DatasetError::file(&lock_path, format!("cannot take the collection lock: {e}")))?;
     if !force && is_reusable(path, env_id, env, settings) {
         return Ok(None);
     }
@@ -88,4 +98,31 @@ pub fn collect_or_reuse(
     npz::write_npz(path, &train)?;
     let steps = (train.num_transitions() + val.num_transitions()) as f64;
     Ok(Some(CollectStats { rows: train.rows(), transitions: train.num_transitions(), seconds, steps_per_second: steps / seconds }))
+}
+
+#[cfg(all(test, feature = "collect"))]
+mod tests {
+    use super::*;
+    use crate::settings::DatasetKind;
+    use waymark_envs::maze::builtin_maze;
+    use waymark_envs::{MazeEnvConfig, Robot, TaskSet};
+
+    #[test]
+    fn two_collectors_of_one_file_collect_it_once() {
+        let dir = std::env::temp_dir().join(format!("waymark-cache-lock-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let config = MazeEnvConfig::new(builtin_maze("medium").unwrap(), Robot::Point, TaskSet::D4rl);
+        let settings = CollectSettings { episodes: 6, steps: 200, ..CollectSettings::d4rl(DatasetKind::Navigate, 2) };
+        let path = cached_path(&dir, "pointmaze-medium-v0", &settings);
+        // Two job-array tasks with a cold cache: one collects, the other waits and reuses.
+        let outcomes: Vec<bool> = std::thread::scope(|scope| {
+            let tasks: Vec<_> = (0..2)
+                .map(|_| scope.spawn(|| collect_or_reuse("pointmaze-medium-v0", &config, &settings, &path, false, &|| {}).unwrap().is_some()))
+                .collect();
+            tasks.into_iter().map(|t| t.join().unwrap()).collect()
+        });
+        assert_eq!(outcomes.iter().filter(|&&collected| collected).count(), 1, "{outcomes:?}");
+        assert!(is_reusable(&path, "pointmaze-medium-v0", &config, &settings));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

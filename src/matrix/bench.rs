@@ -68,6 +68,9 @@ fn run_cells(opts: &BenchOptions, registry: &Registry, log: &dyn Fn(&str)) -> Re
     let cells = plan.shard_cells(opts.shard);
     log(&format!("bench: {} of {} cells in shard {}, preset {}, out {}", cells.len(), plan.cells().len(), opts.shard, plan.preset, out.display()));
     for (n, cell) in cells.iter().enumerate() {
+        if let Some(signal) = crate::preempt::requested() {
+            return Err(crate::preempt::Preempted { signal, step: None }.into());
+        }
         if is_finished(out, cell, &plan.preset)? {
             log(&format!("[{}/{}] {cell}: finished, skipped", n + 1, cells.len()));
             continue;
@@ -174,12 +177,32 @@ fn run_jobs(opts: &BenchOptions, registry: &Registry, log: &(dyn Fn(&str) + Sync
         children.push((j, sub, child.stdout.take().expect("stdout is piped"), child.stderr.take().expect("stderr is piped"), child));
     }
     let mut failed = Vec::new();
+    let pids: Vec<i32> = children.iter().map(|c| c.4.id() as i32).collect();
+    // Jobs whose output is still open: the signal forwarder watches until none is.
+    let open = std::sync::atomic::AtomicUsize::new(children.len());
     std::thread::scope(|scope| -> Result<()> {
+        // A signal to this process (crate::preempt) goes on to the jobs, which checkpoint and stop.
+        scope.spawn(|| {
+            while open.load(std::sync::atomic::Ordering::SeqCst) > 0 {
+                if let Some(signal) = crate::preempt::requested() {
+                    for &pid in &pids {
+                        // SAFETY: kill has no memory effects; a job that already ended is ESRCH.
+                        unsafe { libc::kill(pid, signal) };
+                    }
+                    return;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+        });
         // Each child's lines, prefixed with its job, as they come.
         for (j, _, stdout, stderr, _) in children.iter_mut() {
             let j = *j;
             let (stdout, stderr) = (stdout as &mut (dyn std::io::Read + Send), stderr as &mut (dyn std::io::Read + Send));
-            scope.spawn(move || echo_lines(stdout, j, log));
+            let open = &open;
+            scope.spawn(move || {
+                echo_lines(stdout, j, log);
+                open.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+            });
             // Progress and errors stay on stderr.
             scope.spawn(move || echo_lines(stderr, j, &|line| eprintln!("{line}")));
         }
@@ -190,6 +213,9 @@ fn run_jobs(opts: &BenchOptions, registry: &Registry, log: &(dyn Fn(&str) + Sync
         if !status.success() {
             failed.push(format!("job {j} (shard {sub}): {status}"));
         }
+    }
+    if let Some(signal) = crate::preempt::requested() {
+        return Err(crate::preempt::Preempted { signal, step: None }.into());
     }
     if !failed.is_empty() {
         bail!("{} of {jobs} jobs failed (their errors are above; rerun to resume): {}", failed.len(), failed.join("; "));
