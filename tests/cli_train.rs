@@ -573,3 +573,49 @@ fn a_schedulers_signal_stops_training_at_a_checkpoint_that_resumes_bit_identical
     assert!(rerun.status.success(), "{}", String::from_utf8_lossy(&rerun.stderr));
     assert!(std::fs::read_to_string(bench.join("table.md")).unwrap().contains("2/2 cells finished"));
 }
+
+#[test]
+fn bench_prepare_writes_a_job_array_that_runs_and_status_counts_its_cells() {
+    let tmp = TempDir::new("prepare");
+    let preset = tiny_preset(&tmp, 200);
+    let out = tmp.0.join("bench");
+    let out_s = out.to_str().unwrap();
+    let envs = "pointmaze-medium-navigate-v0,random-pointmaze-medium-v0@pointmaze-medium-navigate-v0";
+    let plan = ["--agents", "gcbc,gcivl", "--envs", envs, "--seeds", "0..2", "--preset", &preset, "--out", out_s];
+    let prepared = waymark(&tmp.0, &[&["bench", "prepare"][..], &plan, &["--cpus-per-task", "1", "--time", "0:30:00"]].concat());
+    let said = String::from_utf8_lossy(&prepared.stdout);
+    assert!(prepared.status.success() && said.contains("4 runs of 8 cells"), "{said}{}", String::from_utf8_lossy(&prepared.stderr));
+    let script = std::fs::read_to_string(out.join("bench.sbatch")).unwrap();
+    for line in ["#SBATCH --array=0-3", "#SBATCH --cpus-per-task=1", "#SBATCH --time=0:30:00", "#SBATCH --signal=USR1@120", "#SBATCH --chdir="] {
+        assert!(script.contains(line), "{line} missing:\n{script}");
+    }
+    // The dataset is collected once, here, not by each task.
+    let datasets = tmp.0.join("datasets/pointmaze-medium-navigate-v0");
+    assert_eq!(std::fs::read_dir(&datasets).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().ends_with("-val.npz")).count(), 1);
+    // Array task 0 of 4, as Slurm starts it: the script runs shard 0/4 into the out dir.
+    let task = Command::new("bash")
+        .arg(out.join("bench.sbatch"))
+        .env("WAYMARK_DATA", &tmp.0)
+        .envs([("SLURM_ARRAY_TASK_ID", "0"), ("SLURM_ARRAY_TASK_MIN", "0"), ("SLURM_ARRAY_TASK_COUNT", "4")])
+        .output()
+        .unwrap();
+    assert!(task.status.success(), "{}", String::from_utf8_lossy(&task.stderr));
+    // Another run trained but not yet evaluated counts as started, with its checkpoint.
+    let run = out.join("runs/gcivl__pointmaze-medium-navigate-v0__seed1");
+    json(&waymark(
+        &tmp.0,
+        &["train", "gcivl", "--env", "pointmaze-medium-navigate-v0", "--preset", &preset, "--seed", "1", "--out", run.to_str().unwrap(), "--json"],
+    ));
+    let status = json(&waymark(&tmp.0, &["bench", "status", out_s, "--shards", "4", "--json"]));
+    let counts: Vec<(u64, u64, u64)> = status["shards"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| (s["done"].as_u64().unwrap(), s["started"].as_u64().unwrap(), s["missing"].as_u64().unwrap()))
+        .collect();
+    assert_eq!(counts, [(2, 0, 0), (0, 0, 2), (0, 0, 2), (0, 2, 0)], "{status}");
+    let started: Vec<&serde_json::Value> = status["cells"].as_array().unwrap().iter().filter(|c| c["state"] == "started").collect();
+    assert!(started.iter().all(|c| c["checkpoint_step"] == 200 && c["cell"]["agent"] == "gcivl"), "{started:?}");
+    let text = String::from_utf8_lossy(&waymark(&tmp.0, &["bench", "status", out_s]).stdout).into_owned();
+    assert!(text.contains("2 cells done, 2 started, 4 missing of 8"), "{text}");
+}

@@ -1,14 +1,17 @@
 //! `waymark bench --agents a,b --envs x,y --seeds 0..8 --preset P --out DIR [--shard I/N]`: trains
 //! and evaluates every (agent, env, seed) cell under one protocol and writes the paper-style
-//! table; `waymark bench merge DIR...` joins the cells of shards. The runner and the
-//! bookkeeping (plan, shards, cell files, table) are `waymark::matrix`.
+//! table; `waymark bench merge DIR...` joins the cells of shards; `bench prepare` writes a Slurm
+//! job array for a plan, `bench status DIR` shows where its cells stand. The runner and the
+//! bookkeeping (plan, shards, cell files, table, job script) are `waymark::matrix`.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 
-use waymark::matrix::{BenchOptions, Plan, Shard, Table, merge, parse_list, parse_seeds, run_bench, write_table};
+use waymark::matrix::{
+    BenchOptions, CellState, JobOptions, Plan, Shard, Table, merge, parse_list, parse_seeds, prepare, run_bench, run_count, status, write_table,
+};
 use waymark_registry::Registry;
 
 #[derive(Args)]
@@ -31,10 +34,34 @@ pub enum BenchCommand {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Save the plan, collect each of its datasets once, and write `OUT/bench.sbatch`: a Slurm
+    /// job array of one task per training run.
+    Prepare {
+        #[command(flatten)]
+        plan: PlanArgs,
+        /// CPUs per array task (`#SBATCH --cpus-per-task`; the task's training threads).
+        #[arg(long, default_value_t = 2)]
+        cpus_per_task: usize,
+        /// Time limit per task, Slurm's `D-HH:MM:SS` (`#SBATCH --time`).
+        #[arg(long)]
+        time: Option<String>,
+    },
+    /// Cells done, started (with their last checkpoint) and missing, per shard.
+    Status {
+        /// A bench out dir.
+        dir: PathBuf,
+        /// Deal the runs to this many shards, as `--shard I/N` or a job array of N tasks does
+        /// (default: one per run, as `bench prepare`'s array).
+        #[arg(long)]
+        shards: Option<usize>,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
+/// The matrix of a bench: agents x envs x seeds, its preset and its out dir.
 #[derive(Args)]
-pub struct BenchRunArgs {
+pub struct PlanArgs {
     /// Agents, comma-separated (see `waymark agents`).
     #[arg(long)]
     pub agents: Option<String>,
@@ -50,6 +77,20 @@ pub struct BenchRunArgs {
     pub preset: String,
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+}
+
+impl PlanArgs {
+    /// The plan and its out dir; `what` names the command in the error for missing options.
+    fn plan(&self, what: &str) -> Result<(Plan, PathBuf)> {
+        let (Some(agents), Some(envs), Some(out)) = (&self.agents, &self.envs, &self.out) else { bail!("{what} needs --agents, --envs and --out") };
+        Ok((Plan::new(parse_list(agents)?, parse_list(envs)?, parse_seeds(&self.seeds)?, self.preset.clone())?, out.clone()))
+    }
+}
+
+#[derive(Args)]
+pub struct BenchRunArgs {
+    #[command(flatten)]
+    pub plan: PlanArgs,
     /// Run only shard I of N (0-based); defaults from Slurm's job-array variables.
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
@@ -62,20 +103,28 @@ pub struct BenchRunArgs {
 
 /// `maze_files` are the `--maze-file`s this process registered, passed on to `--jobs` children.
 pub fn run(args: BenchArgs, registry: &Registry, maze_files: &[PathBuf]) -> Result<()> {
-    if let Some(BenchCommand::Merge { dirs, out }) = args.command {
-        let out = out.unwrap_or_else(|| dirs[0].clone());
-        return write_and_print(&out, &merge(&dirs, &out)?);
+    let exe = std::env::current_exe().context("locating the waymark binary")?;
+    match args.command {
+        Some(BenchCommand::Merge { dirs, out }) => {
+            let out = out.unwrap_or_else(|| dirs[0].clone());
+            return write_and_print(&out, &merge(&dirs, &out)?);
+        }
+        Some(BenchCommand::Prepare { plan, cpus_per_task, time }) => {
+            let (plan, out) = plan.plan("waymark bench prepare")?;
+            let job = JobOptions { exe: &exe, maze_files, cpus_per_task, time: time.as_deref() };
+            let script = prepare(&plan, &out, registry, &job)?;
+            println!("{} runs of {} cells; datasets ready; submit with: sbatch {}", run_count(&plan), plan.cells().len(), script.display());
+            return Ok(());
+        }
+        Some(BenchCommand::Status { dir, shards, json }) => return print_status(&dir, shards, json),
+        None => {}
     }
     let a = args.run;
-    let (Some(agents), Some(envs), Some(out)) = (a.agents, a.envs, a.out) else {
-        bail!("waymark bench needs --agents, --envs and --out (or the merge subcommand)")
-    };
-    let plan = Plan::new(parse_list(&agents)?, parse_list(&envs)?, parse_seeds(&a.seeds)?, a.preset.clone())?;
+    let (plan, out) = a.plan.plan("waymark bench")?;
     let shard = match &a.shard {
         Some(s) => Shard::parse(s)?,
         None => Shard::from_env()?.unwrap_or(Shard::ALL),
     };
-    let exe = std::env::current_exe().context("locating the waymark binary to run the jobs")?;
     let commit = Some(env!("WAYMARK_BUILD_COMMIT")).filter(|c| !c.is_empty()).map(String::from);
     let opts = BenchOptions { plan: &plan, shard, out: &out, jobs: a.jobs, exe: &exe, maze_files, commit };
     let table = run_bench(&opts, registry, &|line| println!("{line}"))?;
@@ -87,6 +136,27 @@ pub fn run(args: BenchArgs, registry: &Registry, maze_files: &[PathBuf]) -> Resu
         println!("shard {shard} done; {done} of {total} cells finished; when all are, run `waymark bench merge {}`", out.display());
         Ok(())
     }
+}
+
+fn print_status(dir: &Path, shards: Option<usize>, json: bool) -> Result<()> {
+    let plan = Plan::load(dir)?;
+    let report = status(dir, shards.unwrap_or_else(|| run_count(&plan)))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    let (done, started, missing) = report.shards.iter().fold((0, 0, 0), |(d, s, m), x| (d + x.done, s + x.started, m + x.missing));
+    println!("{}: {done} cells done, {started} started, {missing} missing of {}", dir.display(), report.cells.len());
+    for shard in &report.shards {
+        println!("  shard {}: {} done, {} started, {} missing", shard.shard, shard.done, shard.started, shard.missing);
+    }
+    for c in &report.cells {
+        if let CellState::Started { checkpoint_step, last_write_seconds_ago } = &c.state {
+            let ago = last_write_seconds_ago.map_or("unknown".to_string(), |s| format!("{s:.0} s ago"));
+            println!("  started: {} (shard {}): checkpoint at step {checkpoint_step}, last written {ago}", c.cell, c.shard);
+        }
+    }
+    Ok(())
 }
 
 fn write_and_print(out: &Path, table: &Table) -> Result<()> {

@@ -13,7 +13,6 @@ use waymark_registry::Registry;
 
 use super::*;
 use crate::evaluate::{EvalRequest, evaluate};
-use crate::run::preset_dataset;
 use crate::train::{TrainRequest, learning_curve, train};
 
 /// The most child processes `--jobs` starts.
@@ -150,11 +149,7 @@ fn eval_curve(run_dir: &Path, env: Option<String>, registry: &Registry) -> Resul
 /// collect the same one. Each child gets cores/jobs threads unless `RAYON_NUM_THREADS` is set.
 fn run_jobs(opts: &BenchOptions, registry: &Registry, log: &(dyn Fn(&str) + Sync)) -> Result<()> {
     let (plan, shard, jobs) = (opts.plan, opts.shard, opts.jobs);
-    let preset = Preset::load(&plan.preset).map_err(anyhow::Error::msg)?;
-    let train_envs: std::collections::BTreeSet<&str> = plan.envs.iter().map(|entry| envs_of(entry).1).collect();
-    for env in train_envs {
-        preset_dataset(&registry.spec(env)?, &preset, true)?;
-    }
+    prepare_datasets(plan, registry)?;
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).div_ceil(jobs).max(1);
     log(&format!("bench: shard {shard} as {jobs} jobs of {threads} thread(s) each, out {}", opts.out.display()));
     let mut children = Vec::new();

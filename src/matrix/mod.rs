@@ -3,7 +3,8 @@
 //!
 //! - [`plan`](Plan): the cells, parsed from the command line; [`Shard`]: which runs one job
 //!   owns; the cell files ([`CellResult`], [`write_cell`], [`merge`]); the [`Table`];
-//! - [`run_bench`]: trains and evaluates the cells ([`crate::train`], [`crate::evaluate`]).
+//! - [`run_bench`]: trains and evaluates the cells ([`crate::train`], [`crate::evaluate`]);
+//!   [`prepare`] and [`status`]: a bench's Slurm job script and where its cells stand.
 //!
 //! All but `run_bench` is bookkeeping that knows nothing about agents or envs.
 //!
@@ -73,12 +74,14 @@
 
 mod bench;
 mod cells;
+mod cluster;
 mod plan;
 mod shard;
 mod table;
 
 pub use bench::{BenchOptions, run_bench};
 pub use cells::*;
+pub use cluster::*;
 pub use plan::*;
 pub use shard::*;
 pub use table::*;
