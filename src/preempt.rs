@@ -3,8 +3,10 @@
 //! asks for a warning with `--signal=USR1@SECONDS`. `train` and `bench` install [`install`]'s
 //! handlers; the training loop checks [`requested`] after every update, writes a checkpoint and
 //! stops with [`Preempted`], which the command turns into exit code [`EXIT_CODE`]. Rerunning the
-//! same command resumes from that checkpoint bit for bit (every batch is drawn from a seed of its
-//! step), so a requeued job loses no more than the update in flight.
+//! same command resumes from that checkpoint and ends with an uninterrupted run's weights, bit
+//! for bit (every batch is drawn from a seed of its step): a requeued job loses no more than the
+//! update in flight. Only the logging interval the signal cut is logged as the mean over its
+//! resumed part.
 
 use std::sync::atomic::{AtomicI32, Ordering};
 
