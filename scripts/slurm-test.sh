@@ -39,12 +39,13 @@ trap stop EXIT
     --log-file="$work/munged.log" --seed-file="$work/munged.seed" --key-file=/etc/munge/munge.key
 pids+=("$(cat "$work/munged.pid")")
 
+# The controller and the node at 127.0.0.1: no name lookup of this host is needed.
 host=$(hostname -s)
 export SLURM_CONF="$work/slurm.conf"
 mkdir -p "$work/state" "$work/spool"
 cat > "$SLURM_CONF" <<EOF
 ClusterName=waymark-test
-SlurmctldHost=$host
+SlurmctldHost=$host(127.0.0.1)
 SlurmUser=root
 SlurmdUser=root
 AuthType=auth/munge
@@ -62,7 +63,7 @@ SelectType=select/cons_tres
 SelectTypeParameters=CR_Core
 ReturnToService=2
 MpiDefault=none
-$(slurmd -C | head -n 1) State=UNKNOWN
+$(slurmd -C | head -n 1) NodeAddr=127.0.0.1 State=UNKNOWN
 PartitionName=test Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 EOF
 slurmctld -f "$SLURM_CONF"
