@@ -120,6 +120,17 @@ fn unknown_agents_presets_and_runs_are_clear_errors() {
     assert_eq!(config["type"], "gcbc");
 }
 
+/// Asserts that the checkpoint `file` of run `b` holds the same tensors, bit for bit, as run `a`'s.
+fn assert_same_weights(a: &std::path::Path, b: &std::path::Path, file: &str) {
+    let (a, _) = checkpoint::load(&a.join(file)).unwrap();
+    let (b, _) = checkpoint::load(&b.join(file)).unwrap();
+    assert_eq!(a.len(), b.len());
+    for (name, tensor) in &a {
+        let values = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(values(tensor), values(&b[name]), "{name} differs");
+    }
+}
+
 #[test]
 fn a_killed_run_resumes_to_the_same_result() {
     let tmp = TempDir::new("resume");
@@ -161,14 +172,7 @@ fn a_killed_run_resumes_to_the_same_result() {
     assert!(total > this_call && this_call > 0.0, "total {total} s, this call {this_call} s");
     // Batches depend only on (seed, step) and the optimiser state is checkpointed, so the
     // resumed run ends bit-identical to the uninterrupted one.
-    let last = "checkpoints/step-000001500.safetensors";
-    let (a, _) = checkpoint::load(&straight.join(last)).unwrap();
-    let (b, _) = checkpoint::load(&killed.join(last)).unwrap();
-    assert_eq!(a.len(), b.len());
-    for (name, tensor) in &a {
-        let values = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        assert_eq!(values(tensor), values(&b[name]), "{name} differs");
-    }
+    assert_same_weights(&straight, &killed, "checkpoints/step-000001500.safetensors");
     // The metrics log has no duplicated rows from the steps trained twice.
     let steps: Vec<u64> = std::fs::read_to_string(killed.join("metrics.jsonl"))
         .unwrap()
@@ -540,13 +544,7 @@ fn a_schedulers_signal_stops_training_at_a_checkpoint_that_resumes_bit_identical
     assert!(stopped.join(format!("checkpoints/step-{step:09}.safetensors")).exists(), "no checkpoint at step {step}");
     let resumed = json(&waymark(&tmp.0, &args(stopped.to_str().unwrap()).iter().map(String::as_str).collect::<Vec<_>>()));
     assert_eq!(resumed["resumed_from"].as_u64(), Some(step));
-    let last = "checkpoints/step-000001500.safetensors";
-    let (a, _) = checkpoint::load(&straight.join(last)).unwrap();
-    let (b, _) = checkpoint::load(&stopped.join(last)).unwrap();
-    for (name, tensor) in &a {
-        let values = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        assert_eq!(values(tensor), values(&b[name]), "{name} differs after the signal");
-    }
+    assert_same_weights(&straight, &stopped, "checkpoints/step-000001500.safetensors");
 
     // Preemption's warning, SIGUSR1, to a bench running two jobs: it reaches both, each
     // checkpoints, and the rerun finishes the table.
