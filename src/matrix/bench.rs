@@ -74,7 +74,7 @@ fn run_cells(opts: &BenchOptions, registry: &Registry, log: &dyn Fn(&str)) -> Re
             log(&format!("[{}/{}] {cell}: finished, skipped", n + 1, cells.len()));
             continue;
         }
-        let run_dir = out.join("runs").join(cell.run_name());
+        let run_dir = cell.run_dir(out);
         let request = TrainRequest {
             agent: cell.agent.clone(),
             env: cell.train_env().to_string(),

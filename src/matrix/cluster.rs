@@ -173,7 +173,7 @@ pub fn status(dir: &Path, shards: usize) -> Result<BenchStatus> {
         let shard = Shard::new(index, shards)?;
         let mut count = ShardStatus { shard: shard.to_string(), ..ShardStatus::default() };
         for cell in plan.shard_cells(shard) {
-            let run = dir.join("runs").join(cell.run_name());
+            let run = cell.run_dir(dir);
             let state = if is_finished(dir, &cell, &plan.preset)? {
                 count.done += 1;
                 CellState::Done

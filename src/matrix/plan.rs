@@ -140,6 +140,11 @@ impl Cell {
         format!("{}__{}__seed{}", file_part(&self.agent), file_part(self.train_env()), self.seed)
     }
 
+    /// The cell's run directory in the out dir `dir`: `dir/runs/<run_name>`.
+    pub fn run_dir(&self, dir: &Path) -> PathBuf {
+        dir.join("runs").join(self.run_name())
+    }
+
     /// The cell's file name, `<agent>__<env>__seed<S>.json` (see the module doc for escaping).
     pub fn file_name(&self) -> String {
         format!("{}__{}__seed{}.json", file_part(&self.agent), file_part(&self.env), self.seed)

@@ -72,7 +72,7 @@ pub struct Report {
 /// The run directory of `cell` in the bench `dir`: `dir/runs/<run name>` when it is there (the
 /// bench directory may have moved since), else the one the cell recorded, else `None`.
 fn run_dir_of(dir: &Path, result: &CellResult) -> Option<PathBuf> {
-    let inside = dir.join("runs").join(result.cell().run_name());
+    let inside = result.cell().run_dir(dir);
     let recorded = PathBuf::from(&result.run_dir);
     [inside, recorded].into_iter().find(|d| d.join("run.json").is_file())
 }
