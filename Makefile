@@ -23,10 +23,12 @@ demo: setup
 	./target/release/waymark eval out/demo-point/runs/qphil__pointmaze-medium-navigate-v0__seed0 --env random-pointmaze-medium-v0 --record out/demo-qphil.rrd
 	./target/release/waymark report out/demo-point out/demo-ant --out out/report.html
 
-# The suite, then the cluster path on a real one-node Slurm (slurmctld, slurmd, munged; started
-# and stopped by the script) with the binary the suite built.
+# The suite, then the Python package from a real Python process (Gymnasium's checker,
+# SyncVectorEnv, OGBench's loader), then the cluster path on a real one-node Slurm (slurmctld,
+# slurmd, munged; started and stopped by the script), both with the binary the suite built.
 test: setup
 	cargo test --workspace
+	./scripts/python-test.sh target/debug/waymark
 	./scripts/slurm-test.sh target/debug/waymark
 
 # The gate CI runs before the tests: formatting and every clippy warning as an error.

@@ -5,10 +5,15 @@
 #   waymark-datasets) links. Elsewhere install HDF5 1.10+ with pkg-config metadata yourself, or
 #   build waymark-datasets with --no-default-features.
 # - chromium: the real browser the report's test opens `report.html` in (headless).
+# - Mesa's EGL (libegl1, libegl-mesa0, libgl1-mesa-dri): the display-less OpenGL that MuJoCo's
+#   offscreen renderer draws the Python envs' `rgb_array` frames with.
+# - python3-venv: the Python package's tests run in a virtual environment (setup-python.sh).
 set -euo pipefail
 missing=()
 pkg-config --exists hdf5 2>/dev/null || missing+=(libhdf5-dev pkg-config)
 command -v chromium >/dev/null 2>&1 || missing+=(chromium)
+ldconfig -p | grep -q 'libEGL_mesa\.so\.0' || missing+=(libegl1 libegl-mesa0 libgl1-mesa-dri)
+python3 -c 'import ensurepip, venv' 2>/dev/null || missing+=(python3-venv)
 [ ${#missing[@]} -eq 0 ] && exit 0
 if ! command -v apt-get >/dev/null 2>&1; then
     echo "error: missing ${missing[*]}: install HDF5 >= 1.10 with pkg-config and Chromium yourself" >&2

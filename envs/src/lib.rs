@@ -34,4 +34,4 @@ pub use oracle::{AntGait, BfsNavigator, GaitParams, OracleNavigator};
 pub use robot::Robot;
 pub use space::BoxSpace;
 pub use tasks::TaskSet;
-pub use vector::{AutoresetMode, VectorEnv};
+pub use vector::{AutoresetMode, FinalStep, VectorEnv};

@@ -30,12 +30,23 @@ pub struct VectorStep {
     pub terminated: Vec<bool>,
     pub truncated: Vec<bool>,
     pub infos: Vec<Info>,
-    /// With [`AutoresetMode::SameStep`]: the last observation of episodes that ended this step.
-    pub final_obs: Vec<Option<Vec<f64>>>,
+    /// With [`AutoresetMode::SameStep`]: the last observation and info of episodes that ended
+    /// this step (their `obs` and `infos` entries are the next episode's reset).
+    pub finals: Vec<Option<FinalStep>>,
 }
 
+/// How an episode ended, when the same step already reset its sub-env.
+#[derive(Clone, Debug)]
+pub struct FinalStep {
+    pub obs: Vec<f64>,
+    pub info: Info,
+}
+
+/// Per sub-env, the reset [`VectorEnv::reset_some`] did (`None`: left alone).
+type SomeResets = Vec<Option<(Vec<f64>, Info)>>;
+
 /// Either a wrapped step or an error, per sub-env, before they are gathered.
-type SlotResult = Result<(Step, Option<Vec<f64>>), EnvError>;
+type SlotResult = Result<(Step, Option<FinalStep>), EnvError>;
 
 pub struct VectorEnv<E: Env> {
     envs: Vec<E>,
@@ -75,13 +86,29 @@ impl<E: Env> VectorEnv<E> {
     /// (or the defaults when `options` is empty).
     pub fn reset(&mut self, seed: Option<u64>, options: &[ResetOptions]) -> Result<Vec<(Vec<f64>, Info)>, VectorError> {
         let default = ResetOptions::default();
-        self.pending_reset.iter_mut().for_each(|p| *p = false);
+        let resets: Vec<_> =
+            (0..self.len()).map(|i| Some((seed.map(|s| derive_seed(s, i as u64)), options.get(i).unwrap_or(&default).clone()))).collect();
+        Ok(self.reset_some(&resets)?.into_iter().map(|r| r.expect("every sub-env was reset")).collect())
+    }
+
+    /// Resets, in parallel, each sub-env given a seed and options (`Some`); the others stay as
+    /// they are and get `None` (Gymnasium's `reset_mask`).
+    pub fn reset_some(&mut self, resets: &[Option<(Option<u64>, ResetOptions)>]) -> Result<SomeResets, VectorError> {
+        if resets.len() != self.envs.len() {
+            return Err(VectorError {
+                index: resets.len().min(self.envs.len()),
+                source: EnvError::InvalidOption(format!("{} resets for {} sub-envs", resets.len(), self.envs.len())),
+            });
+        }
         self.envs
             .par_iter_mut()
+            .zip(self.pending_reset.par_iter_mut())
+            .zip(resets.par_iter())
             .enumerate()
-            .map(|(i, env)| {
-                let o = options.get(i).unwrap_or(&default);
-                env.reset(seed.map(|s| derive_seed(s, i as u64)), o).map_err(|source| VectorError { index: i, source })
+            .map(|(index, ((env, pending), reset))| {
+                let Some((seed, options)) = reset else { return Ok(None) };
+                *pending = false;
+                env.reset(*seed, options).map(Some).map_err(|source| VectorError { index, source })
             })
             .collect()
     }
@@ -115,16 +142,16 @@ impl<E: Env> VectorEnv<E> {
             terminated: Vec::with_capacity(n),
             truncated: Vec::with_capacity(n),
             infos: Vec::with_capacity(n),
-            final_obs: Vec::with_capacity(n),
+            finals: Vec::with_capacity(n),
         };
         for (index, r) in results.into_iter().enumerate() {
-            let (s, final_obs) = r.map_err(|source| VectorError { index, source })?;
+            let (s, last) = r.map_err(|source| VectorError { index, source })?;
             out.obs.push(s.obs);
             out.rewards.push(s.reward);
             out.terminated.push(s.terminated);
             out.truncated.push(s.truncated);
             out.infos.push(s.info);
-            out.final_obs.push(final_obs);
+            out.finals.push(last);
         }
         Ok(out)
     }
@@ -173,8 +200,8 @@ fn step_one<E: Env>(env: &mut E, pending: &mut bool, action: &[f64], mode: Autor
         }
         AutoresetMode::SameStep => {
             let (obs, info) = env.reset(None, &ResetOptions::default())?;
-            let Step { obs: last, reward, terminated, truncated, .. } = step;
-            Ok((Step { obs, reward, terminated, truncated, info }, Some(last)))
+            let Step { obs: last_obs, reward, terminated, truncated, info: last_info } = step;
+            Ok((Step { obs, reward, terminated, truncated, info }, Some(FinalStep { obs: last_obs, info: last_info })))
         }
         AutoresetMode::Disabled => Ok((step, None)),
     }
@@ -228,7 +255,8 @@ mod tests {
         venv.step(&zero).unwrap();
         venv.step(&zero).unwrap();
         let s = venv.step(&zero).unwrap();
-        assert!(s.truncated[0] && s.final_obs[0].is_some());
+        let last = s.finals[0].as_ref().expect("the truncated episode's last step");
+        assert!(s.truncated[0] && last.info.elapsed_steps == 3);
         assert_eq!(s.infos[0].elapsed_steps, 0);
         // Disabled: stepping a finished sub-env is an error until it is reset.
         let mut venv = VectorEnv::new(point_envs(2, 1), AutoresetMode::Disabled);
@@ -258,5 +286,20 @@ mod tests {
         assert_ne!(resets[1].0, vec![0.0; resets[1].0.len()]);
         assert!(venv.step_some(&[None]).is_err());
         assert!(VectorEnv::new(point_envs(1, 5), AutoresetMode::NextStep).step_some(&[None]).is_err());
+    }
+
+    #[test]
+    fn reset_some_resets_only_the_envs_given_a_seed() {
+        let mut venv = VectorEnv::new(point_envs(2, 50), AutoresetMode::Disabled);
+        venv.reset(Some(3), &[]).unwrap();
+        venv.step(&[vec![0.5, 0.5], vec![0.5, 0.5]]).unwrap();
+        let resets = venv.reset_some(&[None, Some((Some(7), ResetOptions::default()))]).unwrap();
+        assert!(resets[0].is_none());
+        let mut single = point_envs(1, 50).pop().unwrap();
+        assert_eq!(resets[1].as_ref().unwrap().0, single.reset(Some(7), &ResetOptions::default()).unwrap().0);
+        // Sub-env 0 goes on with its episode: the next step is its second.
+        let s = venv.step(&[vec![0.0, 0.0], vec![0.0, 0.0]]).unwrap();
+        assert_eq!((s.infos[0].elapsed_steps, s.infos[1].elapsed_steps), (2, 1));
+        assert!(venv.reset_some(&[None]).is_err());
     }
 }

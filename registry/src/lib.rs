@@ -15,4 +15,4 @@ mod suggest;
 pub use family::{DatasetKind, Family};
 pub use id::{EnvId, EnvIdError};
 pub use registry::{MAZE_DIR_VAR, MazeSource, RegisteredEnv, RegisteredMaze, Registry, RegistryError, read_maze_file};
-pub use spec::EnvSpec;
+pub use spec::{DatasetKindError, EnvSpec};

@@ -7,6 +7,15 @@ use waymark_envs::{EnvError, MazeEnv, MazeEnvConfig};
 
 use crate::family::DatasetKind;
 
+/// Why [`EnvSpec::dataset_kind`] has no kind; each front end words how to give one.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetKindError {
+    #[error("{id} is bound to {} data; ask for no kind or use the {} id", .bound.name(), .asked.name())]
+    Contradicts { id: String, bound: DatasetKind, asked: DatasetKind },
+    #[error("{id} is bound to no dataset kind: ask for play, diverse or navigate")]
+    Unbound { id: String },
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EnvSpec {
     /// The registered id the spec was made from, e.g. `antmaze-medium-play-v0`.
@@ -21,5 +30,15 @@ impl EnvSpec {
     /// Builds the env.
     pub fn make(&self) -> Result<MazeEnv, EnvError> {
         MazeEnv::new(self.config.clone())
+    }
+
+    /// The kind of data to collect for this env: `asked`, or the id's own kind, which `asked`
+    /// must not contradict (`collect antmaze-medium-play-v0 --kind navigate` is a mistake).
+    pub fn dataset_kind(&self, asked: Option<DatasetKind>) -> Result<DatasetKind, DatasetKindError> {
+        match (asked, self.dataset) {
+            (Some(asked), Some(bound)) if asked != bound => Err(DatasetKindError::Contradicts { id: self.id.clone(), bound, asked }),
+            (Some(kind), _) | (None, Some(kind)) => Ok(kind),
+            (None, None) => Err(DatasetKindError::Unbound { id: self.id.clone() }),
+        }
     }
 }

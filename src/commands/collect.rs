@@ -11,7 +11,7 @@ use waymark::run::collect_with_progress;
 use waymark_datasets::cache::{cached_path, data_dir};
 use waymark_datasets::npz::val_path;
 use waymark_datasets::settings::{COLLECTOR_VERSION, CollectSettings, D4RL_ACTION_NOISE, DatasetKind};
-use waymark_registry::Registry;
+use waymark_registry::{DatasetKindError, Registry};
 
 /// The dataset kinds, as the CLI spells them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -78,12 +78,10 @@ struct CollectReport {
 
 pub fn run(args: CollectArgs, registry: &Registry) -> Result<()> {
     let spec = registry.spec(&args.id)?;
-    let kind: DatasetKind = match (args.kind.map(DatasetKind::from), spec.dataset) {
-        (Some(asked), Some(bound)) if asked != bound => {
-            bail!("{} is bound to {} data; drop --kind or use the {} id", args.id, bound.name(), asked.name())
-        }
-        (Some(kind), _) | (None, Some(kind)) => kind,
-        (None, None) => bail!("{} is bound to no dataset kind: pass --kind play, diverse or navigate", args.id),
+    let kind = match spec.dataset_kind(args.kind.map(DatasetKind::from)) {
+        Ok(kind) => kind,
+        Err(DatasetKindError::Unbound { id }) => bail!("{id} is bound to no dataset kind: pass --kind play, diverse or navigate"),
+        Err(contradiction) => bail!("{contradiction}"),
     };
     let settings = CollectSettings {
         kind,
