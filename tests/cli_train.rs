@@ -4,6 +4,7 @@
 mod common;
 use common::{TempDir, json, stderr, waymark};
 
+use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
@@ -616,4 +617,76 @@ fn bench_prepare_writes_a_job_array_that_runs_and_status_counts_its_cells() {
     assert!(started.iter().all(|c| c["checkpoint_step"] == 200 && c["cell"]["agent"] == "gcivl"), "{started:?}");
     let text = String::from_utf8_lossy(&waymark(&tmp.0, &["bench", "status", out_s]).stdout).into_owned();
     assert!(text.contains("2 cells done, 2 started, 4 missing of 8"), "{text}");
+}
+
+#[test]
+fn bench_set_changes_every_agent_and_a_list_sweeps_in_columns_of_its_own() {
+    let tmp = TempDir::new("sweep");
+    let preset = tiny_preset(&tmp, 100);
+    let out = tmp.0.join("bench");
+    let out_s = out.to_str().unwrap();
+    let plan = ["--agents", "gcbc", "--envs", "pointmaze-medium-navigate-v0", "--seeds", "0", "--preset", &preset, "--out", out_s];
+    let sets = ["--set", "optimizer.lr=0.001,0.0001", "--set", "actor.hidden=[16,16]"];
+    // Two jobs: the children get the settings on their command line.
+    json_free_run(&waymark(&tmp.0, &[&["bench"][..], &plan, &sets, &["--jobs", "2"]].concat()));
+    let table = std::fs::read_to_string(out.join("table.md")).unwrap();
+    assert!(table.starts_with("| env | gcbc[optimizer.lr=0.001] | gcbc[optimizer.lr=0.0001] |") && table.contains("2/2 cells finished"), "{table}");
+    for lr in [0.001, 0.0001] {
+        let cell: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join("cells").join(format!("gcbc%5Boptimizer.lr%3D{lr}%5D__pointmaze-medium-navigate-v0__seed0.json")))
+                .unwrap(),
+        )
+        .unwrap();
+        let run: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(Path::new(cell["run_dir"].as_str().unwrap()).join("run.json")).unwrap()).unwrap();
+        assert_eq!(run["agent"]["optimizer"]["lr"], serde_json::json!(lr), "{run}");
+        assert_eq!(run["agent"]["actor"]["hidden"], serde_json::json!([16, 16]), "{run}");
+    }
+    // The settings are part of the plan: another value into the same out dir is refused.
+    let other = waymark(&tmp.0, &[&["bench"][..], &plan, &["--set", "optimizer.lr=0.01,0.0001"]].concat());
+    assert!(stderr(&other).contains("--set optimizer.lr=0.01,0.0001 vs optimizer.lr=0.001,0.0001"), "{}", stderr(&other));
+    // A field the agent lacks fails before anything is written; so does a value no column can show.
+    let typo = tmp.0.join("typo");
+    let err = stderr(&waymark(
+        &tmp.0,
+        &[
+            "bench",
+            "--agents",
+            "gcbc",
+            "--envs",
+            "pointmaze-medium-navigate-v0",
+            "--preset",
+            &preset,
+            "--out",
+            typo.to_str().unwrap(),
+            "--set",
+            "optimizer.lrr=1,2",
+        ],
+    ));
+    assert!(err.contains("no field `lrr`") && !typo.exists(), "{err}");
+    let err = stderr(&waymark(&tmp.0, &[&["bench"][..], &plan, &["--set", "optimizer.lr=1|2"]].concat()));
+    assert!(err.contains("cannot show"), "{err}");
+    // The job array runs the same columns.
+    let array = tmp.0.join("array");
+    let prepared = waymark(
+        &tmp.0,
+        &[
+            "bench",
+            "prepare",
+            "--agents",
+            "gcbc",
+            "--envs",
+            "pointmaze-medium-navigate-v0",
+            "--seeds",
+            "0",
+            "--preset",
+            &preset,
+            "--out",
+            array.to_str().unwrap(),
+            "--set",
+            "optimizer.lr=0.001,0.0001",
+        ],
+    );
+    assert!(String::from_utf8_lossy(&prepared.stdout).contains("2 runs of 2 cells"), "{}", stderr(&prepared));
+    assert!(std::fs::read_to_string(array.join("bench.sbatch")).unwrap().contains("--set optimizer.lr=0.001,0.0001"));
 }

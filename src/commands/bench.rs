@@ -10,7 +10,8 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 
 use waymark::matrix::{
-    BenchOptions, CellState, JobOptions, Plan, Shard, Table, merge, parse_list, parse_seeds, prepare, run_bench, run_count, status, write_table,
+    BenchOptions, CellState, JobOptions, Plan, Setting, Shard, Table, merge, parse_list, parse_seeds, prepare, run_bench, run_count, status,
+    write_table,
 };
 use waymark_registry::Registry;
 
@@ -77,13 +78,21 @@ pub struct PlanArgs {
     pub preset: String,
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Change a config field of every agent, after the maze and budget settings (as `train
+    /// --set`): `--set low_temperature=1`. Several comma-separated values make a sweep axis,
+    /// each value a column of its own (`hiql[low_temperature=1]`, `hiql[low_temperature=3]`):
+    /// `--set low_temperature=1,3`. Repeat for more fields; axes multiply.
+    #[arg(long = "set", value_name = "PATH=VALUE[,VALUE...]")]
+    pub sets: Vec<String>,
 }
 
 impl PlanArgs {
     /// The plan and its out dir; `what` names the command in the error for missing options.
     fn plan(&self, what: &str) -> Result<(Plan, PathBuf)> {
         let (Some(agents), Some(envs), Some(out)) = (&self.agents, &self.envs, &self.out) else { bail!("{what} needs --agents, --envs and --out") };
-        Ok((Plan::new(parse_list(agents)?, parse_list(envs)?, parse_seeds(&self.seeds)?, self.preset.clone())?, out.clone()))
+        let sets = self.sets.iter().map(|spec| Setting::parse(spec)).collect::<Result<Vec<_>>>()?;
+        let plan = Plan::new(parse_list(agents)?, parse_list(envs)?, parse_seeds(&self.seeds)?, self.preset.clone())?.with_sets(sets)?;
+        Ok((plan, out.clone()))
     }
 }
 

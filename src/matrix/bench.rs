@@ -48,8 +48,11 @@ pub fn run_bench(opts: &BenchOptions, registry: &Registry, log: &(dyn Fn(&str) +
     // Everything the plan names is checked before its file is written, so a typo leaves the
     // out dir as it was.
     Preset::load(&plan.preset).map_err(anyhow::Error::msg)?;
-    for agent in &plan.agents {
-        crate::train::agent_config(agent)?;
+    for column in plan.columns() {
+        let config = crate::train::agent_config(&column.agent)?;
+        if !column.overrides.is_empty() {
+            waymark_learn::agent::config_with_overrides(config.as_ref(), &column.overrides).with_context(|| format!("column {}", column.label))?;
+        }
     }
     plan.save_or_check(opts.out)?;
     waymark_base::atomic::remove_stale_temps(&opts.out.join(CELLS_DIR))?;
@@ -65,6 +68,7 @@ pub fn run_bench(opts: &BenchOptions, registry: &Registry, log: &(dyn Fn(&str) +
 fn run_cells(opts: &BenchOptions, registry: &Registry, log: &dyn Fn(&str)) -> Result<()> {
     let (plan, out) = (opts.plan, opts.out);
     let cells = plan.shard_cells(opts.shard);
+    let columns = plan.columns();
     log(&format!("bench: {} of {} cells in shard {}, preset {}, out {}", cells.len(), plan.cells().len(), opts.shard, plan.preset, out.display()));
     for (n, cell) in cells.iter().enumerate() {
         if let Some(signal) = crate::preempt::requested() {
@@ -75,14 +79,15 @@ fn run_cells(opts: &BenchOptions, registry: &Registry, log: &dyn Fn(&str)) -> Re
             continue;
         }
         let run_dir = cell.run_dir(out);
+        let column = columns.iter().find(|c| c.label == cell.agent).expect("a plan's cells are in its columns");
         let request = TrainRequest {
-            agent: cell.agent.clone(),
+            agent: column.agent.clone(),
             env: cell.train_env().to_string(),
             dataset: None,
             preset: plan.preset.clone(),
             seed: cell.seed,
             out: run_dir.clone(),
-            overrides: Vec::new(),
+            overrides: column.overrides.clone(),
         };
         let trained = train(&request, registry, true)?;
         let eval_env = (cell.eval_env() != cell.train_env()).then(|| cell.eval_env().to_string());
@@ -163,6 +168,7 @@ fn run_jobs(opts: &BenchOptions, registry: &Registry, log: &(dyn Fn(&str) + Sync
             .arg(plan.seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(","))
             .args(["--preset", &plan.preset, "--shard", &sub.to_string(), "--out"])
             .arg(opts.out)
+            .args(set_args(plan))
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
         if std::env::var_os("RAYON_NUM_THREADS").is_none() {

@@ -56,7 +56,7 @@ impl CellResult {
 
     /// Checks names and that rates are fractions in `[0, 1]` and times finite and non-negative.
     pub fn check(&self) -> Result<()> {
-        check_name("agent", &self.agent)?;
+        check_label(&self.agent)?;
         check_name("env", &self.env)?;
         ensure!(!self.preset.trim().is_empty(), "cell {} has an empty preset name", self.cell());
         let fraction = |x: f64| x.is_finite() && (0.0..=1.0).contains(&x);

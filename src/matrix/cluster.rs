@@ -78,6 +78,7 @@ pub fn prepare(plan: &Plan, out: &Path, registry: &Registry, job: &JobOptions) -
     command.push(shell_word(&plan.preset));
     command.push("--out".into());
     command.push(word(&out_abs));
+    command.extend(set_args(plan).iter().map(|a| shell_word(a)));
     let runs = run_count(plan);
     let mut script = format!(
         "#!/bin/bash\n\

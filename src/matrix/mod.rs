@@ -19,8 +19,15 @@
 //! Every file is written atomically (`waymark_base::atomic::write_atomic`), so a killed job
 //! never leaves a half-written cell: a rerun of the same command skips the finished cells
 //! ([`is_finished`]) and runs the rest. In file names, `/` and `:` (env namespaces) are written
-//! as `%2F` and `%3A`, and an underscore that would touch the `__` separator as `%5F`, so two
-//! cells never share a file.
+//! as `%2F` and `%3A`, a sweep column's `[`, `=`, `,` and `]` percent-encoded too, and an
+//! underscore that would touch the `__` separator as `%5F`, so two cells never share a file.
+//!
+//! # Sweeps
+//!
+//! `--set PATH=VALUE` changes every agent's config, as `train --set` does; `--set PATH=V1,V2`
+//! makes a sweep axis ([`Setting`]): each agent runs once per value, in a column of its own
+//! labelled `agent[PATH=V1]` ([`Column`]), with its own cells and runs. Several axes make
+//! their product. The settings are part of the plan, so shards and reruns agree on them.
 //!
 //! # Plan, shards, merge
 //!
@@ -425,6 +432,51 @@ mod tests {
         let files: BTreeSet<String> = tricky.iter().map(Cell::file_name).collect();
         assert_eq!(files.len(), tricky.len(), "{files:?}");
         assert!(files.iter().all(|f| f.matches("__").count() == 2), "{files:?}");
+    }
+
+    #[test]
+    fn settings_parse_json_lists_as_one_value_and_refuse_what_a_column_cannot_show() {
+        let s = Setting::parse("actor.hidden=[256,256], [512,512]").unwrap();
+        assert_eq!((s.path.as_str(), s.values.clone(), s.is_axis()), ("actor.hidden", names(&["[256,256]", "[512,512]"]), true));
+        assert!(!Setting::parse("low_temperature=1").unwrap().is_axis());
+        for bad in ["low_temperature", "=1", "a b=1", "x=1,,2", "x=1,1", "x=a|b", "x=1 2", "x=50%", "x=,"] {
+            assert!(Setting::parse(bad).is_err(), "{bad}");
+        }
+        let many = format!("x={}", (0..=MAX_SWEEP_VALUES).map(|k| k.to_string()).collect::<Vec<_>>().join(","));
+        assert!(format!("{:#}", Setting::parse(&many).unwrap_err()).contains("at most"));
+    }
+
+    #[test]
+    fn sweep_axes_make_labelled_columns_with_their_own_cells_and_runs() {
+        let sets = ["optimizer.lr=0.001,0.0001", "actor.hidden=[16,16]", "sampler.discount=0.9,0.99"].map(|s| Setting::parse(s).unwrap());
+        let p = plan(&["gcbc", "hiql"], &["antmaze-medium-v0"], &[0, 1]).with_sets(sets.to_vec()).unwrap();
+        let columns = p.columns();
+        assert_eq!(columns.len(), 8);
+        assert_eq!(columns[0].label, "gcbc[optimizer.lr=0.001,sampler.discount=0.9]");
+        assert_eq!(columns[0].overrides, names(&["actor.hidden=[16,16]", "optimizer.lr=0.001", "sampler.discount=0.9"]));
+        assert_eq!(columns[7].label, "hiql[optimizer.lr=0.0001,sampler.discount=0.99]");
+        let cells = p.cells();
+        assert_eq!(cells.len(), 16);
+        let runs: BTreeSet<String> = cells.iter().map(Cell::run_name).collect();
+        assert_eq!(runs.len(), 16, "every column and seed trains its own run");
+        assert!(cells.iter().all(|c| c.file_name().matches("__").count() == 2 && !c.file_name().contains(['[', '=', ',', ']'])));
+        assert_eq!(cells[0].file_name(), "gcbc%5Boptimizer.lr%3D0.001%2Csampler.discount%3D0.9%5D__antmaze-medium-v0__seed0.json");
+        assert!(p.contains(&cells[5]) && !p.contains(&Cell { agent: "gcbc".into(), env: "antmaze-medium-v0".into(), seed: 0 }));
+        // A fixed setting alone keeps the agents' names as the labels.
+        let fixed = plan(&["gcbc"], &["e"], &[0]).with_sets(vec![sets[1].clone()]).unwrap();
+        assert_eq!((fixed.columns()[0].label.as_str(), fixed.columns()[0].overrides.clone()), ("gcbc", names(&["actor.hidden=[16,16]"])));
+        // The plan records its settings; a plan without any reads and writes as before.
+        assert!(!serde_json::to_string(&plan(&["gcbc"], &["e"], &[0])).unwrap().contains("sets"));
+        let err = p.check_same(&plan(&["gcbc", "hiql"], &["antmaze-medium-v0"], &[0, 1]), std::path::Path::new("plan.json")).unwrap_err();
+        assert!(err.to_string().contains("--set optimizer.lr=0.001,0.0001"), "{err}");
+        let twice = plan(&["gcbc"], &["e"], &[0]).with_sets(vec![sets[0].clone(), sets[0].clone()]);
+        assert!(twice.unwrap_err().to_string().contains("set twice"));
+        let wide = (0..3).map(|k| Setting::parse(&format!("f{k}=1,2,3,4,5,6,7")).unwrap()).collect();
+        assert!(plan(&["gcbc"], &["e"], &[0]).with_sets(wide).unwrap_err().to_string().contains("at most"));
+        // The table's columns are the labels; the CSV quotes the ones with commas.
+        let table = Table::new(&p, &[]).unwrap();
+        assert_eq!(table.agents, columns.iter().map(|c| c.label.clone()).collect::<Vec<_>>());
+        assert!(table.to_csv().lines().nth(1).unwrap().starts_with("antmaze-medium-v0,\"gcbc[optimizer.lr=0.001,sampler.discount=0.9]\",0,"));
     }
 
     #[test]

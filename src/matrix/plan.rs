@@ -1,4 +1,5 @@
-//! The plan: which (agent, env, seed) cells a bench runs, parsed from the command line.
+//! The plan: which (agent, env, seed) cells a bench runs, parsed from the command line, and the
+//! config changes (`--set`) its agents get, some of which may be sweep axes.
 
 use std::collections::{BTreeSet, HashMap};
 use std::fmt;
@@ -88,22 +89,118 @@ pub(super) fn check_name(what: &str, name: &str) -> Result<()> {
     Ok(())
 }
 
-/// `name` as a part of a cell file name: `/` → `%2F`, `:` → `%3A`, and `_` → `%5F` where it
-/// would start or end the part or follow another `_`. The result never contains `__`, nor starts
-/// or ends with `_`, so `<agent>__<env>__seed<S>` splits one way only; names hold no `%`, so two
-/// names never map to one part.
+/// Checks a column label ([`Column::label`]): an agent name, followed, in a sweep, by
+/// `[path=value,...]` made of what [`Setting`]s allow.
+pub(super) fn check_label(label: &str) -> Result<()> {
+    let Some((agent, swept)) = label.split_once('[') else { return check_name("agent", label) };
+    check_name("agent", agent)?;
+    let inner = swept.strip_suffix(']').ok_or_else(|| anyhow::anyhow!("agent column `{label}` lacks its closing `]`"))?;
+    ensure!(inner.contains('='), "agent column `{label}`: write `agent[path=value,...]`");
+    if let Some(c) = inner.chars().find(|c| c.is_whitespace() || c.is_control() || matches!(c, '|' | '%')) {
+        bail!("agent column `{label}` has {c:?}, which a column label cannot hold");
+    }
+    Ok(())
+}
+
+/// `name` as a part of a cell file name: every character but ASCII letters, digits, `-`, `.`,
+/// `@` and `_` percent-encoded (`/` → `%2F`, `:` → `%3A`, a sweep column's `[`, `=`, `]`), and `_`
+/// → `%5F` where it would start or end the part or follow another `_`. The result never
+/// contains `__`, nor starts or ends with `_`, so `<agent>__<env>__seed<S>` splits one way
+/// only; names and labels hold no `%`, so two of them never map to one part.
 fn file_part(name: &str) -> String {
     let last = name.chars().count().saturating_sub(1);
     let mut out = String::with_capacity(name.len());
     for (k, c) in name.chars().enumerate() {
         match c {
-            '/' => out.push_str("%2F"),
-            ':' => out.push_str("%3A"),
             '_' if k == 0 || k == last || out.ends_with('_') => out.push_str("%5F"),
-            c => out.push(c),
+            c if c.is_ascii_alphanumeric() || matches!(c, '-' | '.' | '@' | '_') => out.push(c),
+            c => {
+                let mut bytes = [0; 4];
+                for byte in c.encode_utf8(&mut bytes).bytes() {
+                    out.push_str(&format!("%{byte:02X}"));
+                }
+            }
         }
     }
     out
+}
+
+/// The most values one sweep axis may list.
+pub const MAX_SWEEP_VALUES: usize = 64;
+/// The most agent columns the sweep axes may make together.
+pub const MAX_COLUMNS: usize = 256;
+
+/// One `--set PATH=VALUE` of a bench: a change to every agent's config (after the maze and
+/// budget settings, as `train --set`), or, with several comma-separated values
+/// (`--set low_temperature=1,3`), a sweep axis: every agent once per value, each in its own
+/// column and cells.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Setting {
+    /// The config field, dotted for nested tables (`sampler.actor_p_randomgoal`).
+    pub path: String,
+    /// Its values, in column order; JSON where they parse as JSON, else strings.
+    pub values: Vec<String>,
+}
+
+impl Setting {
+    /// Parses `PATH=VALUE[,VALUE...]`. Values split at commas outside brackets and braces, so
+    /// a JSON list (`hidden=[512,512]`) is one value and `hidden=[256,256],[512,512]` two.
+    pub fn parse(spec: &str) -> Result<Setting> {
+        let (path, values) = spec.split_once('=').ok_or_else(|| anyhow::anyhow!("--set {spec}: write PATH=VALUE or PATH=V1,V2,..."))?;
+        let path = path.trim();
+        ensure!(!path.is_empty(), "--set {spec}: the field path is empty");
+        let mut items = Vec::new();
+        let (mut depth, mut start) = (0i32, 0);
+        for (k, c) in values.char_indices() {
+            match c {
+                '[' | '{' => depth += 1,
+                ']' | '}' => depth -= 1,
+                ',' if depth == 0 => {
+                    items.push(values[start..k].trim().to_string());
+                    start = k + 1;
+                }
+                _ => {}
+            }
+        }
+        items.push(values[start..].trim().to_string());
+        let setting = Setting { path: path.to_string(), values: items };
+        setting.check().with_context(|| format!("--set {spec}"))?;
+        Ok(setting)
+    }
+
+    fn check(&self) -> Result<()> {
+        if let Some(c) = self.path.chars().find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '_' | '.'))) {
+            bail!("the field path `{}` has {c:?}; paths are field names joined by `.`", self.path);
+        }
+        ensure!(self.values.len() <= MAX_SWEEP_VALUES, "{} values; a sweep axis takes at most {MAX_SWEEP_VALUES}", self.values.len());
+        let mut seen = BTreeSet::new();
+        for value in &self.values {
+            ensure!(!value.is_empty(), "a value is empty (a stray comma?)");
+            if let Some(c) = value.chars().find(|c| c.is_whitespace() || c.is_control() || matches!(c, '|' | '%')) {
+                bail!("the value `{value}` has {c:?}, which a table column cannot show; values are JSON or plain words");
+            }
+            ensure!(seen.insert(value), "the value `{value}` is listed twice");
+        }
+        Ok(())
+    }
+
+    /// Whether the setting is a sweep axis (several values) rather than one change for all.
+    pub fn is_axis(&self) -> bool {
+        self.values.len() > 1
+    }
+}
+
+/// One column of a bench: an agent with its config changes, one value of every sweep axis.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Column {
+    /// What the table, the cells and the run directories call it: the agent's name, followed
+    /// by `[path=value,...]` with the column's value of each sweep axis when the plan has any.
+    pub label: String,
+    /// The agent's name (`waymark agents`).
+    pub agent: String,
+    /// `PATH=VALUE` changes for `train --set`: the fixed settings and the column's axis values.
+    pub overrides: Vec<String>,
 }
 
 /// The (evaluation, training) envs of an `--envs` entry: `ENV` is both, `EVAL@TRAIN` two.
@@ -114,7 +211,8 @@ pub fn envs_of(entry: &str) -> (&str, &str) {
 /// One cell of the matrix: an agent trained and evaluated on an env with a seed.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Cell {
-    /// Agent name, as given to `--agents`.
+    /// The agent's column label ([`Column::label`]): its name as given to `--agents`, with its
+    /// sweep values when the plan sweeps.
     pub agent: String,
     /// Env id, as given to `--envs`: `ENV`, or `EVAL@TRAIN` for an agent trained on `TRAIN`
     /// (and its dataset) and evaluated on `EVAL`.
@@ -174,15 +272,57 @@ pub struct Plan {
     pub seeds: Vec<u64>,
     /// Name of the training preset every cell uses.
     pub preset: String,
+    /// `--set` changes to every agent's config; those with several values are sweep axes.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sets: Vec<Setting>,
 }
 
 impl Plan {
     /// A checked plan: agents, envs and seeds non-empty and without duplicates, names made of
     /// the characters of env ids (see [`Cell::file_name`]), preset not empty.
     pub fn new(agents: Vec<String>, envs: Vec<String>, seeds: Vec<u64>, preset: impl Into<String>) -> Result<Plan> {
-        let plan = Plan { agents, envs, seeds, preset: preset.into() };
+        let plan = Plan { agents, envs, seeds, preset: preset.into(), sets: Vec::new() };
         plan.check()?;
         Ok(plan)
+    }
+
+    /// The plan with `sets` as its `--set` changes (checked: one setting per field, at most
+    /// [`MAX_COLUMNS`] columns).
+    pub fn with_sets(self, sets: Vec<Setting>) -> Result<Plan> {
+        let plan = Plan { sets, ..self };
+        plan.check()?;
+        Ok(plan)
+    }
+
+    /// The columns, agents outer and the sweep axes' values inner (the first axis outermost);
+    /// without axes, one column per agent, labelled with its name.
+    pub fn columns(&self) -> Vec<Column> {
+        let fixed: Vec<String> = self.sets.iter().filter(|s| !s.is_axis()).map(|s| format!("{}={}", s.path, s.values[0])).collect();
+        let axes: Vec<&Setting> = self.sets.iter().filter(|s| s.is_axis()).collect();
+        // Every combination of one value per axis, in order.
+        let mut combinations: Vec<Vec<(&str, &str)>> = vec![Vec::new()];
+        for axis in &axes {
+            combinations = combinations
+                .into_iter()
+                .flat_map(|combination| {
+                    axis.values.iter().map(move |value| {
+                        let mut next = combination.clone();
+                        next.push((axis.path.as_str(), value.as_str()));
+                        next
+                    })
+                })
+                .collect();
+        }
+        let mut columns = Vec::with_capacity(self.agents.len() * combinations.len());
+        for agent in &self.agents {
+            for combination in &combinations {
+                let swept: Vec<String> = combination.iter().map(|(path, value)| format!("{path}={value}")).collect();
+                let label = if axes.is_empty() { agent.clone() } else { format!("{agent}[{}]", swept.join(",")) };
+                let overrides = fixed.iter().chain(&swept).cloned().collect();
+                columns.push(Column { label, agent: agent.clone(), overrides });
+            }
+        }
+        columns
     }
 
     fn check(&self) -> Result<()> {
@@ -200,16 +340,25 @@ impl Plan {
             ensure!(seen.insert(seed), "seed {seed} is listed twice");
         }
         ensure!(!self.preset.trim().is_empty(), "the plan has an empty preset name");
+        let mut paths = BTreeSet::new();
+        let mut columns = self.agents.len();
+        for setting in &self.sets {
+            setting.check().with_context(|| format!("--set {}", setting.path))?;
+            ensure!(paths.insert(&setting.path), "`{}` is set twice; give one --set per field", setting.path);
+            columns = columns.saturating_mul(setting.values.len());
+        }
+        ensure!(columns <= MAX_COLUMNS, "the agents and sweep axes make {columns} columns; a bench takes at most {MAX_COLUMNS}");
         Ok(())
     }
 
-    /// Every cell, agents outer, then envs, then seeds.
+    /// Every cell, columns outer (agents, then their sweep values), then envs, then seeds.
     pub fn cells(&self) -> Vec<Cell> {
-        let mut cells = Vec::with_capacity(self.agents.len() * self.envs.len() * self.seeds.len());
-        for agent in &self.agents {
+        let columns = self.columns();
+        let mut cells = Vec::with_capacity(columns.len() * self.envs.len() * self.seeds.len());
+        for column in &columns {
             for env in &self.envs {
                 for &seed in &self.seeds {
-                    cells.push(Cell { agent: agent.clone(), env: env.clone(), seed });
+                    cells.push(Cell { agent: column.label.clone(), env: env.clone(), seed });
                 }
             }
         }
@@ -239,7 +388,7 @@ impl Plan {
 
     /// Whether `cell` is one of this plan's cells.
     pub fn contains(&self, cell: &Cell) -> bool {
-        self.agents.contains(&cell.agent) && self.envs.contains(&cell.env) && self.seeds.contains(&cell.seed)
+        self.columns().iter().any(|c| c.label == cell.agent) && self.envs.contains(&cell.env) && self.seeds.contains(&cell.seed)
     }
 
     /// Writes `dir/plan.json` atomically, replacing any plan there.
@@ -295,6 +444,9 @@ impl Plan {
         if self.seeds != other.seeds {
             diffs.push(format!("seeds {} vs {}", seed_list(&self.seeds), seed_list(&other.seeds)));
         }
+        if self.sets != other.sets {
+            diffs.push(format!("--set {} vs {}", set_list(&self.sets), set_list(&other.sets)));
+        }
         let belongs = if self.preset != other.preset { "a different preset" } else { "a different matrix" };
         bail!(
             "{} belongs to {belongs} ({}); use another --out dir, or delete it to start over \
@@ -303,6 +455,19 @@ impl Plan {
             diffs.join("; ")
         )
     }
+}
+
+/// The plan's settings as the `bench` command line takes them: `--set PATH=V1,V2` per setting.
+pub fn set_args(plan: &Plan) -> Vec<String> {
+    plan.sets.iter().flat_map(|s| ["--set".to_string(), format!("{}={}", s.path, s.values.join(","))]).collect()
+}
+
+/// The settings as `--set` arguments would give them (`none` for none).
+pub fn set_list(sets: &[Setting]) -> String {
+    if sets.is_empty() {
+        return "none".into();
+    }
+    sets.iter().map(|s| format!("{}={}", s.path, s.values.join(","))).collect::<Vec<_>>().join(" ")
 }
 
 fn seed_list(seeds: &[u64]) -> String {

@@ -190,7 +190,8 @@ impl TableEntry {
 pub struct Table {
     /// Training preset of every cell.
     pub preset: String,
-    /// Columns, in plan order.
+    /// Columns, in plan order: the agents' column labels (an agent with its sweep values,
+    /// [`crate::matrix::Column::label`]).
     pub agents: Vec<String>,
     /// Rows, in plan order.
     pub envs: Vec<String>,
@@ -235,9 +236,10 @@ impl Table {
         let budgets: Vec<u64> = by_cell.values().flat_map(|r| r.curve.iter().map(|p| p.steps)).collect::<BTreeSet<_>>().into_iter().collect();
         let steps: BTreeSet<usize> = by_cell.values().map(|r| r.train_steps).collect();
         let final_steps = (steps.len() == 1).then(|| *steps.first().expect("one") as u64);
-        let mut entries = Vec::with_capacity(plan.envs.len() * plan.agents.len());
+        let columns: Vec<String> = plan.columns().into_iter().map(|c| c.label).collect();
+        let mut entries = Vec::with_capacity(plan.envs.len() * columns.len());
         for env in &plan.envs {
-            for agent in &plan.agents {
+            for agent in &columns {
                 // The finished seeds' results, in plan seed order.
                 let results: Vec<&CellResult> =
                     plan.seeds.iter().filter_map(|&seed| by_cell.get(&Cell { agent: agent.clone(), env: env.clone(), seed }).copied()).collect();
@@ -270,7 +272,7 @@ impl Table {
         }
         Ok(Table {
             preset: plan.preset.clone(),
-            agents: plan.agents.clone(),
+            agents: columns,
             envs: plan.envs.clone(),
             seeds: plan.seeds.clone(),
             budgets,
@@ -357,7 +359,17 @@ impl Table {
         for e in &self.entries {
             let seeds: Vec<String> = e.per_seed.iter().map(|s| s.seed.to_string()).collect();
             let (lo, hi) = (e.ci95.map(|c| c[0]), e.ci95.map(|c| c[1]));
-            csv.push_str(&format!("{},{},{},{},{},{},{},{}\n", e.env, e.agent, e.n, num(e.mean), num(e.std), num(lo), num(hi), seeds.join(" ")));
+            csv.push_str(&format!(
+                "{},{},{},{},{},{},{},{}\n",
+                e.env,
+                csv_field(&e.agent),
+                e.n,
+                num(e.mean),
+                num(e.std),
+                num(lo),
+                num(hi),
+                seeds.join(" ")
+            ));
         }
         csv
     }
@@ -368,6 +380,12 @@ impl Table {
         json.push('\n');
         Ok(json)
     }
+}
+
+/// A CSV field, quoted when it holds a comma or a quote (a sweep column's label
+/// `agent[a=1,b=2]`), as RFC 4180 has it.
+fn csv_field(text: &str) -> String {
+    if text.contains([',', '"']) { format!("\"{}\"", text.replace('"', "\"\"")) } else { text.to_string() }
 }
 
 /// Writes `dir/table.md`, `dir/table.csv` and `dir/table.json` atomically.
