@@ -689,4 +689,14 @@ fn bench_set_changes_every_agent_and_a_list_sweeps_in_columns_of_its_own() {
     );
     assert!(String::from_utf8_lossy(&prepared.stdout).contains("2 runs of 2 cells"), "{}", stderr(&prepared));
     assert!(std::fs::read_to_string(array.join("bench.sbatch")).unwrap().contains("--set optimizer.lr=0.001,0.0001"));
+    // Array task 1 of 2, as Slurm starts it, trains the second column.
+    let task = Command::new("bash")
+        .arg(array.join("bench.sbatch"))
+        .env("WAYMARK_DATA", &tmp.0)
+        .envs([("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_MIN", "0"), ("SLURM_ARRAY_TASK_COUNT", "2")])
+        .output()
+        .unwrap();
+    assert!(task.status.success(), "{}", String::from_utf8_lossy(&task.stderr));
+    let cells: Vec<String> = std::fs::read_dir(array.join("cells")).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert_eq!(cells, ["gcbc%5Boptimizer.lr%3D0.0001%5D__pointmaze-medium-navigate-v0__seed0.json"]);
 }
