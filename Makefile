@@ -24,11 +24,13 @@ demo: setup
 	./target/release/waymark report out/demo-point out/demo-ant --out out/report.html
 
 # The suite, then the Python package from a real Python process (Gymnasium's checker,
-# SyncVectorEnv, OGBench's loader), then the cluster path on a real one-node Slurm (slurmctld,
-# slurmd, munged; started and stopped by the script), both with the binary the suite built.
+# SyncVectorEnv, OGBench's loader), then each kind of recording in the real rerun viewer
+# (screenshots under Xvfb), then the cluster path on a real one-node Slurm (slurmctld, slurmd,
+# munged; started and stopped by the script), all with the binary the suite built.
 test: setup
 	cargo test --workspace
 	./scripts/python-test.sh target/debug/waymark
+	./scripts/viewer-test.sh target/debug/waymark
 	./scripts/slurm-test.sh target/debug/waymark
 
 # The gate CI runs before the tests: formatting and every clippy warning as an error.

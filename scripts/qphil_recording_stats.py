@@ -52,9 +52,9 @@ def main(path, episodes):
     with rr.server.Server(datasets={"d": [path]}) as server:
         ds = server.client().get_dataset("d")
         static = ds.filter_contents(["/landmarks/**"]).reader(index=None).to_pandas()
-        centres = np.array([p[:2] for p in static["/landmarks/centres:Points3D:positions"][0]])
-        points = np.array([p[:2] for p in static["/landmarks/map:Points3D:positions"][0]])
-        tokens = np.array([int(label.split()[-1]) for label in static["/landmarks/map:Points3D:labels"][0]])
+        centres = np.array([p[:2] for p in static["/landmarks/centres:Points2D:positions"][0]])
+        points = np.array([p[:2] for p in static["/landmarks/map:Points2D:positions"][0]])
+        tokens = np.array([int(label.split()[-1]) for label in static["/landmarks/map:Points2D:labels"][0]])
         adjacent = adjacency(points, tokens)
         counts, stalls = collections.Counter(), collections.Counter()
         for e in range(episodes):

@@ -24,7 +24,7 @@ use waymark_learn::{Agent, RecordingHooks, Rows};
 use waymark_registry::{EnvSpec, Registry};
 
 use crate::progress::Progress;
-use crate::record::{EpisodeTrace, Recorder, task_counts};
+use crate::record::{EpisodeTrace, Layout, Recorder, task_counts};
 use crate::run::{RunFile, agent_context, load_agent};
 
 /// Envs stepped together; more only adds memory once both cores are busy.
@@ -316,6 +316,7 @@ pub fn evaluate(req: &EvalRequest, registry: &Registry) -> Result<(EvalReport, V
         for trace in &traces {
             recorder.log_episode(trace)?;
         }
+        recorder.send_layout(Layout::Episodes(&traces))?;
         recorder.finish()?;
     }
     Ok((report, traces))

@@ -4,31 +4,37 @@
 //! `rerun out.rrd`. Newer viewers migrate older files on load (0.41 opens 0.36 files), but `.rrd`
 //! is only guaranteed readable by the next version, so match the version when in doubt.
 //!
-//! World coordinates are the env's: metres, maze on the xy plane, z up. Entity paths:
+//! World coordinates are the env's metres, drawn from above in 2D: x to the right and y down,
+//! so the maze looks as its file reads (row 0 at the top). Entity paths:
 //!
 //! | entity | archetype | logged |
 //! |---|---|---|
-//! | `/` | `ViewCoordinates` (right-handed, z up) | static |
 //! | `/readme` | `TextDocument` (markdown: versions, this table) | static |
 //! | `/env/spec` | `TextDocument` (the env spec JSON, verbatim) | static |
-//! | `/maze/walls` | `Boxes3D`, one per merged wall rectangle, 2 m tall | static |
-//! | `/maze/start`, `/maze/goal` | `Boxes3D`, flat cell markers on the floor | static |
-//! | `/episodes/<index>/path` | `LineStrips3D`, the torso path; green = success, red = failure | static |
-//! | `/episodes/<index>/start`, `.../goal` | `Points3D`, the episode's start and goal | static |
-//! | `/episodes/<index>/waypoints` | `Points3D`, the oracle's subgoals (when there are any) | static |
-//! | `/episodes/<index>/torso` | `Points3D`, the torso at each step | `step` timeline |
+//! | `/maze/grid` | `Image`, one pixel per cell (walls dark), placed on the cells by its `Transform3D` | static |
+//! | `/maze/start`, `/maze/goal` | `Boxes2D`, the start and goal cells' outlines | static |
+//! | `/episodes/<index>/path` | `LineStrips2D`, the torso path; green = success, red = failure | static |
+//! | `/episodes/<index>/start`, `.../goal` | `Points2D`, the episode's start and goal | static |
+//! | `/episodes/<index>/waypoints` | `Points2D`, the oracle's subgoals (when there are any) | static |
+//! | `/episodes/<index>/torso` | `Points2D`, the torso at each step | `step` timeline |
+//! | `/episodes/<index>/goal_distance` | `Scalars`, metres from the torso to the goal | `step` timeline |
 //! | `/episodes/<index>/torso_z` | `Scalars`, torso height (ant only) | `step` timeline |
 //! | `/episodes/<index>/action` | `Scalars`, one series per action dimension (`a0`, ...) | `step` timeline |
-//! | `/episodes/<index>/subgoal` | `Points3D`, the agent's subgoal or target landmark (HIQL, QPHIL) | `step` timeline |
+//! | `/episodes/<index>/subgoal` | `Points2D`, the agent's subgoal or target landmark (HIQL, QPHIL) | `step` timeline |
 //! | `/episodes/<index>/value` | `Scalars`, the agent's `V(s, g)` (agents with a value) | `step` timeline |
 //! | `/episodes/<index>/events` | `TextLog`, the agent's events, one line per step that has any | `step` timeline |
-//! | `/episodes/<index>/<kind>` | a plan as `LineStrips3D` (`plan`), other event kinds as `Points3D` (`reached`, `left_plan`, `plan_misses_goal`) | `step` timeline |
+//! | `/episodes/<index>/<kind>` | a plan as `LineStrips2D` (`plan`), other event kinds as `Points2D` (`reached`, `left_plan`, `plan_misses_goal`) | `step` timeline |
 //! | `/summary/success`, `/summary/steps` | `Scalars`, 1/0 and episode length | `episode` timeline |
-//! | `/dataset/paths` | `LineStrips3D`, one torso path per dataset trajectory | static |
-//! | `/dataset/coverage` | `Boxes3D`, a floor tile per free cell coloured by visits | static |
-//! | `/landmarks/map`, `/landmarks/centres` | `Points3D`, a lattice over the free cells coloured by landmark, and the decoded landmarks (QPHIL) | static |
+//! | `/dataset/paths` | `LineStrips2D`, one torso path per dataset trajectory (the first 500) | static |
+//! | `/dataset/coverage` | `Image`, a pixel per cell coloured by its visits, placed as `/maze/grid` | static |
+//! | `/landmarks/map`, `/landmarks/centres` | `Points2D`, a lattice over the free cells coloured by landmark, and the decoded landmarks (QPHIL) | static |
 //! | `/run/config`, `/eval/report` | `TextDocument`, the run file and the evaluation report (`eval --record`) | static |
 //! | `/curves/<split>/<metric>` | `Scalars`, the training curves (`train.rrd`) | `train_step` timeline |
+//!
+//! Every file also carries a blueprint, the viewer layout made for its kind ([`Layout`]): the
+//! maze from above with every episode and a tab per episode, failed ones first, for rollouts
+//! and evaluations; coverage and trajectories for datasets; a plot per network for training.
+//! Labels are hidden where they would pile up (paths, markers, landmarks); hovering shows them.
 //!
 //! Everything about an episode is sent in a handful of `send_columns`/`log_static` calls, never
 //! one call per step, so recording costs little next to the physics (rerun-io/rerun#6031: per-row
@@ -43,11 +49,17 @@ use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail, ensure};
+use rerun::blueprint::components::PanelState;
+use rerun::blueprint::{
+    Blueprint, BlueprintActivation, BlueprintPanel, ContainerLike, Grid, Horizontal, SelectionPanel, Spatial2DView, Tabs, TextDocumentView,
+    TextLogView, TimePanel, TimeSeriesView, Vertical,
+};
 use rerun::external::re_log_encoding::DecoderApp;
+use rerun::external::re_sdk_types::blueprint::archetypes::{ContainerBlueprint, ViewBlueprint, ViewContents};
 use rerun::log::{Chunk, LogMsg};
 use rerun::{
-    ApplicationId, Boxes3D, LineStrips3D, Points3D, RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, TextDocument, TextLog, TimeColumn,
-    ViewCoordinates, components::FillMode, datatypes::Rgba32,
+    ApplicationId, Boxes2D, Image, LineStrips2D, Points2D, RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, StoreKind, TextDocument,
+    TextLog, TimeColumn, Transform3D, datatypes::Rgba32,
 };
 use waymark_base::atomic::temp_path;
 use waymark_envs::maze::{CELL_SIZE, CellIdx, MazeGrid};
@@ -61,7 +73,6 @@ pub const EPISODE_TIMELINE: &str = "episode";
 /// Timeline of training curves: the gradient step.
 pub const TRAIN_STEP_TIMELINE: &str = "train_step";
 
-const WALL_COLOR: Rgba32 = Rgba32::from_rgb(130, 130, 140);
 const START_COLOR: Rgba32 = Rgba32::from_rgb(60, 120, 230);
 const GOAL_COLOR: Rgba32 = Rgba32::from_rgb(240, 180, 30);
 const SUCCESS_COLOR: Rgba32 = Rgba32::from_rgb(40, 170, 80);
@@ -88,10 +99,11 @@ fn landmark_color(token: u32) -> Rgba32 {
     Rgba32::from_rgb(c(r), c(g), c(b))
 }
 
-/// Floor markers are thin boxes just above z = 0 so they neither hide nor z-fight the paths.
-const FLOOR_MARKER_HALF_HEIGHT: f32 = 0.01;
-/// Point-mass traces have no height; draw them just above the floor markers.
-const FLAT_PATH_Z: f64 = 0.1;
+const FLOOR_COLOR: [u8; 3] = [235, 235, 228];
+const WALL_PIXEL: [u8; 3] = [90, 90, 100];
+/// Drawn above the maze image and the coverage (draw order 0 and 1).
+const PATH_DRAW_ORDER: f32 = 10.0;
+const MARKER_DRAW_ORDER: f32 = 20.0;
 const PATH_RADIUS: f32 = 0.05;
 const MARKER_RADIUS: f32 = 0.3;
 const WAYPOINT_RADIUS: f32 = 0.15;
@@ -177,7 +189,25 @@ pub struct Recorder {
     final_path: PathBuf,
     /// Set once the file is renamed to `final_path`; until then `Drop` cleans up the temp file.
     committed: bool,
+    /// The text documents logged so far, in order: the layout gives each a tab.
+    documents: std::sync::Mutex<Vec<String>>,
 }
+
+/// What a recording is for: the viewer layout its blueprint sets up ([`Recorder::send_layout`]).
+pub enum Layout<'a> {
+    /// Rollouts and evaluations: an overview (the maze from above with every episode beside
+    /// the report), then a tab per episode, failed ones first, with its path,
+    /// distance to the goal, value and event log, then the documents.
+    Episodes(&'a [EpisodeTrace]),
+    /// A dataset: its coverage of the maze and its trajectories, beside the documents.
+    Dataset,
+    /// Training: one plot per network over the `/curves/<split>/<metric>` entities named here
+    /// (`<split>/<metric>`, as `train.rrd` logs them), the evaluation curves, the documents.
+    Training(&'a [String]),
+}
+
+/// The most episodes that get a tab of their own (the failed first); the overview shows all.
+pub const MAX_EPISODE_TABS: usize = 100;
 
 impl Recorder {
     /// Starts a recording that will end up at `path`, with the env spec (a JSON document) and
@@ -193,57 +223,47 @@ impl Recorder {
             .enabled(true)
             .save(&temp_path)
             .with_context(|| format!("cannot create recording file {}", temp_path.display()))?;
-        let recorder = Recorder { stream, temp_path, final_path: path.to_path_buf(), committed: false };
-        recorder.stream.log_static("/", &ViewCoordinates::RIGHT_HAND_Z_UP())?;
+        let recorder = Recorder { stream, temp_path, final_path: path.to_path_buf(), committed: false, documents: Default::default() };
         recorder.stream.log_static("readme", &TextDocument::from_markdown(readme()))?;
         recorder.log_document("env/spec", spec_json)?;
         Ok(recorder)
     }
 
-    /// Logs the maze once, as static geometry: merged wall boxes and the start and goal cells.
+    /// Logs the maze once, statically: the grid as an image with a pixel per cell, placed on the
+    /// cells, and the start and goal cells' outlines.
     pub fn log_maze(&self, grid: &MazeGrid) -> anyhow::Result<()> {
-        let walls = grid.wall_boxes_merged();
-        self.stream.log_static(
-            "maze/walls",
-            &Boxes3D::from_centers_and_half_sizes(
-                walls.iter().map(|w| w.center.map(|v| v as f32)),
-                walls.iter().map(|w| w.half_size.map(|v| v as f32)),
-            )
-            .with_colors([WALL_COLOR])
-            .with_fill_mode(FillMode::Solid),
-        )?;
+        self.log_grid_image("maze/grid", grid, 0.0, |cell| if grid.is_free(cell) { FLOOR_COLOR } else { WALL_PIXEL })?;
         self.stream.log_static("maze/start", &cell_marker(grid, grid.start(), "start", START_COLOR))?;
         self.stream.log_static("maze/goal", &cell_marker(grid, grid.goal(), "goal", GOAL_COLOR))?;
         Ok(())
     }
 
+    /// An image of the grid, a pixel per cell coloured by `color`, at `entity` with the
+    /// transform that lays pixel (j, i) on cell (i, j), under what `draw_order` puts above it.
+    fn log_grid_image(&self, entity: &str, grid: &MazeGrid, draw_order: f32, color: impl Fn(CellIdx) -> [u8; 3]) -> anyhow::Result<()> {
+        let pixels: Vec<u8> = (0..grid.rows()).flat_map(|i| (0..grid.cols()).map(move |j| (i, j))).flat_map(&color).collect();
+        let [x, y] = grid.cell_center((0, 0));
+        let corner = [(x - CELL_SIZE / 2.0) as f32, (y - CELL_SIZE / 2.0) as f32, 0.0];
+        self.stream.log_static(entity, &Transform3D::from_translation_scale(corner, CELL_SIZE as f32))?;
+        self.stream.log_static(entity, &Image::from_rgb24(pixels, [grid.cols() as u32, grid.rows() as u32]).with_draw_order(draw_order))?;
+        Ok(())
+    }
+
     /// Logs an offline dataset, statically: the torso path of each trajectory (one line strip
-    /// each, all in `/dataset/paths`) and the per-cell visit counts as floor tiles coloured from
-    /// blue (rare) to red (most visited), with the count as label, in `/dataset/coverage`.
+    /// each, all in `/dataset/paths`) and the per-cell visit counts as an image over the maze
+    /// coloured from blue (rare) to red (most visited), in `/dataset/coverage`.
     pub fn log_dataset(&self, grid: &MazeGrid, paths: &[Vec<[f64; 2]>], visits: &[Vec<u64>]) -> anyhow::Result<()> {
-        let strips = paths.iter().map(|p| p.iter().map(|&xy| lifted(xy, FLAT_PATH_Z as f32)).collect::<Vec<_>>());
-        self.stream.log_static("dataset/paths", &LineStrips3D::new(strips).with_radii([PATH_RADIUS / 2.0]).with_colors([TORSO_COLOR]))?;
+        let strips = paths.iter().map(|p| p.iter().map(|&xy| flat(xy)).collect::<Vec<_>>());
+        self.stream.log_static(
+            "dataset/paths",
+            &LineStrips2D::new(strips).with_radii([PATH_RADIUS / 2.0]).with_colors([TORSO_COLOR]).with_draw_order(PATH_DRAW_ORDER),
+        )?;
         let max = visits.iter().flatten().copied().max().unwrap_or(0).max(1);
-        let cells: Vec<(CellIdx, u64)> = grid.free_cells().map(|(i, j)| ((i, j), visits[i][j])).collect();
-        let half_cell = (CELL_SIZE / 2.0) as f32;
         let heat = |v: u64| {
             let t = ((1 + v) as f32).ln() / ((1 + max) as f32).ln();
-            Rgba32::from_rgb((255.0 * t) as u8, 60, (255.0 * (1.0 - t)) as u8)
+            [(255.0 * t) as u8, 60, (255.0 * (1.0 - t)) as u8]
         };
-        self.stream.log_static(
-            "dataset/coverage",
-            &Boxes3D::from_centers_and_half_sizes(
-                cells.iter().map(|&(c, _)| {
-                    let [x, y] = grid.cell_center(c);
-                    [x as f32, y as f32, FLOOR_MARKER_HALF_HEIGHT]
-                }),
-                cells.iter().map(|_| [half_cell, half_cell, FLOOR_MARKER_HALF_HEIGHT]),
-            )
-            .with_colors(cells.iter().map(|&(_, v)| heat(v)))
-            .with_fill_mode(FillMode::Solid)
-            .with_labels(cells.iter().map(|&(c, v)| format!("cell {c:?}: {v} visits"))),
-        )?;
-        Ok(())
+        self.log_grid_image("dataset/coverage", grid, 1.0, |(i, j)| if grid.is_free((i, j)) { heat(visits[i][j]) } else { WALL_PIXEL })
     }
 
     /// Logs one episode: static path and markers, per-step series in bulk, and its summary.
@@ -264,62 +284,45 @@ impl Recorder {
             bail!("episode {index}: action {k} has {} numbers but action 0 has {action_dim}", episode.actions[k].len());
         }
         let root = format!("episodes/{index}");
-        let positions: Vec<[f32; 3]> = episode
-            .xy
-            .iter()
-            .enumerate()
-            .map(|(k, &[x, y])| {
-                let z = episode.torso_z.get(k).copied().unwrap_or(FLAT_PATH_Z);
-                [x as f32, y as f32, z as f32]
-            })
-            .collect();
+        let positions: Vec<[f32; 2]> = episode.xy.iter().map(|&xy| flat(xy)).collect();
         let outcome =
             if episode.success { format!("reached the goal in {} steps", episode.steps) } else { format!("failed after {} steps", episode.steps) };
 
         // Static: what the episode looked like as a whole.
         self.stream.log_static(
             format!("{root}/path"),
-            &LineStrips3D::new([positions.iter().copied()])
+            &LineStrips2D::new([positions.iter().copied()])
                 .with_radii([PATH_RADIUS])
                 .with_colors([if episode.success { SUCCESS_COLOR } else { FAILURE_COLOR }])
                 .with_labels([format!("episode {index} (task {}): {outcome}", episode.task)])
                 // 100 overlapping labels near the start cell are unreadable; hovering shows them.
-                .with_show_labels(false),
+                .with_show_labels(false)
+                .with_draw_order(PATH_DRAW_ORDER),
         )?;
         for (name, xy, color) in [("start", episode.start_xy, START_COLOR), ("goal", episode.goal_xy, GOAL_COLOR)] {
-            self.stream.log_static(
-                format!("{root}/{name}"),
-                &Points3D::new([lifted(xy, MARKER_RADIUS)])
-                    .with_radii([MARKER_RADIUS])
-                    .with_colors([color])
-                    .with_labels([format!("episode {index} {name}")])
-                    .with_show_labels(false),
-            )?;
+            self.stream.log_static(format!("{root}/{name}"), &marker([xy], MARKER_RADIUS, color).with_labels([format!("episode {index} {name}")]))?;
         }
         if !episode.waypoints.is_empty() {
-            self.stream.log_static(
-                format!("{root}/waypoints"),
-                &Points3D::new(episode.waypoints.iter().map(|&xy| lifted(xy, WAYPOINT_RADIUS)))
-                    .with_radii([WAYPOINT_RADIUS])
-                    .with_colors([WAYPOINT_COLOR]),
-            )?;
+            self.stream.log_static(format!("{root}/waypoints"), &marker(episode.waypoints.iter().copied(), WAYPOINT_RADIUS, WAYPOINT_COLOR))?;
         }
 
         // Per step: one column send per entity. Styling is static so it is stored once.
         let torso = format!("{root}/torso");
-        self.stream.log_static(torso.as_str(), &Points3D::update_fields().with_radii([TORSO_RADIUS]).with_colors([TORSO_COLOR]))?;
-        self.stream.send_columns(torso.as_str(), [step_column(positions.len())], Points3D::new(positions).columns_of_unit_batches()?)?;
+        self.stream.log_static(torso.as_str(), &marker_style(TORSO_RADIUS, TORSO_COLOR))?;
+        self.stream.send_columns(torso.as_str(), [step_column(positions.len())], Points2D::new(positions).columns_of_unit_batches()?)?;
         if !episode.subgoals.is_empty() {
             let subgoal = format!("{root}/subgoal");
-            self.stream.log_static(subgoal.as_str(), &Points3D::update_fields().with_radii([WAYPOINT_RADIUS]).with_colors([SUBGOAL_COLOR]))?;
+            self.stream.log_static(subgoal.as_str(), &marker_style(WAYPOINT_RADIUS, SUBGOAL_COLOR))?;
             self.stream.send_columns(
                 subgoal.as_str(),
                 [step_column(episode.subgoals.len())],
-                Points3D::new(episode.subgoals.iter().map(|&xy| lifted(xy, WAYPOINT_RADIUS))).columns_of_unit_batches()?,
+                Points2D::new(episode.subgoals.iter().map(|&xy| flat(xy))).columns_of_unit_batches()?,
             )?;
         }
         self.log_events(&root, &episode.events)?;
         self.send_step_series(&format!("{root}/value"), &episode.values)?;
+        let distances: Vec<f64> = episode.xy.iter().map(|&[x, y]| (x - episode.goal_xy[0]).hypot(y - episode.goal_xy[1])).collect();
+        self.send_step_series(&format!("{root}/goal_distance"), &distances)?;
         self.send_step_series(&format!("{root}/torso_z"), &episode.torso_z)?;
         if action_dim > 0 {
             let action = format!("{root}/action");
@@ -373,20 +376,27 @@ impl Recorder {
                 continue;
             }
             let entity = format!("{root}/{kind}");
-            let lift = |p: &[f32; 2]| [p[0], p[1], WAYPOINT_RADIUS];
             let labels = drawn.iter().map(|e| e.label.clone());
+            // Event texts are in the event log; drawn over the maze they would cover each other.
             if drawn.iter().any(|e| e.points.len() > 1) {
-                self.stream.log_static(entity.as_str(), &LineStrips3D::update_fields().with_radii([PATH_RADIUS]).with_colors([PLAN_COLOR]))?;
-                let strips = drawn.iter().map(|e| e.points.iter().map(lift).collect::<Vec<_>>());
+                self.stream.log_static(
+                    entity.as_str(),
+                    &LineStrips2D::update_fields()
+                        .with_radii([PATH_RADIUS])
+                        .with_colors([PLAN_COLOR])
+                        .with_show_labels(false)
+                        .with_draw_order(PATH_DRAW_ORDER),
+                )?;
+                let strips = drawn.iter().map(|e| e.points.clone());
                 self.stream.send_columns(
                     entity.as_str(),
                     [steps(&drawn)],
-                    LineStrips3D::new(strips).with_labels(labels).columns_of_unit_batches()?,
+                    LineStrips2D::new(strips).with_labels(labels).columns_of_unit_batches()?,
                 )?;
             } else {
-                self.stream.log_static(entity.as_str(), &Points3D::update_fields().with_radii([MARKER_RADIUS]).with_colors([PLAN_COLOR]))?;
-                let points = drawn.iter().map(|e| lift(&e.points[0]));
-                self.stream.send_columns(entity.as_str(), [steps(&drawn)], Points3D::new(points).with_labels(labels).columns_of_unit_batches()?)?;
+                self.stream.log_static(entity.as_str(), &marker_style(MARKER_RADIUS, PLAN_COLOR))?;
+                let points = drawn.iter().map(|e| e.points[0]);
+                self.stream.send_columns(entity.as_str(), [steps(&drawn)], Points2D::new(points).with_labels(labels).columns_of_unit_batches()?)?;
             }
         }
         Ok(())
@@ -398,18 +408,22 @@ impl Recorder {
         ensure!(points.len() == tokens.len(), "{} landmark map points for {} tokens", points.len(), tokens.len());
         self.stream.log_static(
             "landmarks/map",
-            &Points3D::new(points.iter().map(|p| [p[0], p[1], FLOOR_MARKER_HALF_HEIGHT]))
-                .with_radii([0.2])
+            &Points2D::new(points.iter().copied())
+                // Small enough that the lattice tints the floor without hiding the paths.
+                .with_radii([0.08])
                 .with_colors(tokens.iter().map(|&t| landmark_color(t)))
                 .with_labels(tokens.iter().map(|t| format!("landmark {t}")))
-                .with_show_labels(false),
+                .with_show_labels(false)
+                .with_draw_order(2.0),
         )?;
         self.stream.log_static(
             "landmarks/centres",
-            &Points3D::new(centres.iter().map(|p| [p[0], p[1], MARKER_RADIUS]))
+            &Points2D::new(centres.iter().copied())
                 .with_radii([MARKER_RADIUS])
                 .with_colors((0..centres.len()).map(|t| landmark_color(t as u32)))
-                .with_labels((0..centres.len()).map(|t| format!("{t}"))),
+                .with_labels((0..centres.len()).map(|t| format!("landmark {t}")))
+                .with_show_labels(false)
+                .with_draw_order(MARKER_DRAW_ORDER),
         )?;
         Ok(())
     }
@@ -436,6 +450,69 @@ impl Recorder {
     /// Logs a static text document (a config, a report).
     pub fn log_document(&self, entity: &str, text: &str) -> anyhow::Result<()> {
         self.stream.log_static(entity, &TextDocument::new(text).with_media_type(rerun::MediaType::plain_text()))?;
+        self.documents.lock().unwrap_or_else(|p| p.into_inner()).push(entity.to_string());
+        Ok(())
+    }
+
+    /// Sends the blueprint of `layout`: the viewer opens the file laid out for its job, the
+    /// tree and selection panels folded away so the views get the window.
+    pub fn send_layout(&self, layout: Layout) -> anyhow::Result<()> {
+        // The latest document first (an evaluation's report before the run's config).
+        let mut views: Vec<ContainerLike> = self
+            .documents
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .iter()
+            .rev()
+            .map(|e| TextDocumentView::new(e.as_str()).with_contents([format!("/{e}")]).into())
+            .collect();
+        views.push(TextDocumentView::new("readme").with_contents(["/readme"]).into());
+        let documents: ContainerLike = Tabs::new(views).with_name("documents").into();
+        let (root, timeline): (ContainerLike, &str) = match layout {
+            Layout::Episodes(traces) => {
+                // Beside the maze, the report (the latest document): the per-episode summaries
+                // are on the episode timeline, which the step timeline's plots cannot show.
+                let report = self.documents.lock().unwrap_or_else(|p| p.into_inner()).last().cloned().unwrap_or_else(|| "readme".into());
+                let overview = Horizontal::new([
+                    maze_view("all episodes (green: reached the goal, red: failed)", ["/episodes/**"]),
+                    TextDocumentView::new(report.as_str()).with_contents([format!("/{report}")]).into(),
+                ])
+                .with_column_shares([3.0, 1.0])
+                .with_name("overview");
+                let mut order: Vec<&EpisodeTrace> = traces.iter().collect();
+                order.sort_by_key(|t| (t.success, t.index));
+                let mut tabs: Vec<ContainerLike> = vec![overview.into()];
+                tabs.extend(order.into_iter().take(MAX_EPISODE_TABS).map(episode_tab));
+                tabs.push(documents);
+                (Tabs::new(tabs).into(), STEP_TIMELINE)
+            }
+            Layout::Dataset => (
+                Horizontal::new([maze_view("coverage (blue: rare, red: most visited) and trajectories", ["/dataset/**"]), documents])
+                    .with_column_shares([3.0, 1.0])
+                    .into(),
+                STEP_TIMELINE,
+            ),
+            Layout::Training(curves) => {
+                let mut groups: BTreeMap<String, BTreeMap<String, Vec<String>>> = BTreeMap::new();
+                for curve in curves {
+                    let (group, plot) = curve_place(curve);
+                    groups.entry(group).or_default().entry(plot).or_default().push(format!("/curves/{curve}"));
+                }
+                let groups: Vec<ContainerLike> = groups
+                    .into_iter()
+                    .map(|(group, plots)| {
+                        let plots = plots.into_iter().map(|(name, entities)| TimeSeriesView::new(name).with_contents(entities).into());
+                        Grid::new(plots).with_name(group).into()
+                    })
+                    .collect();
+                (Tabs::new([Grid::new(groups).with_name("curves").into(), documents]).into(), TRAIN_STEP_TIMELINE)
+            }
+        };
+        Blueprint::new(root)
+            .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+            .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+            .with_time_panel(TimePanel::new().with_timeline(timeline).with_state(PanelState::Collapsed))
+            .send(&self.stream, BlueprintActivation::default())?;
         Ok(())
     }
 
@@ -478,20 +555,13 @@ pub struct RecordedEntity {
     pub documents: Vec<String>,
 }
 
-/// Reads a `.rrd` file back (with rerun's own decoder) and lists its entities by path, in
-/// rerun's canonical form with a leading slash (`/maze/walls`). Used by the tests; also handy
-/// to inspect a recording without a viewer.
+/// Reads a `.rrd` file back (with rerun's own decoder) and lists the entities of its recording
+/// (not of its blueprint, [`read_layout`]) by path, in rerun's canonical form with a leading
+/// slash (`/maze/grid`). Used by the tests; also handy to inspect a recording without a viewer.
 pub fn read_recording(path: &Path) -> anyhow::Result<BTreeMap<String, RecordedEntity>> {
-    let file = File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
-    let messages = DecoderApp::decode_eager(BufReader::new(file)).with_context(|| format!("{} is not a rerun recording", path.display()))?;
     let text_component = TextDocument::descriptor_text().component;
     let mut entities: BTreeMap<String, RecordedEntity> = BTreeMap::new();
-    for message in messages {
-        let message = message.with_context(|| format!("decoding recording {}", path.display()))?;
-        let LogMsg::ArrowMsg(_, arrow_msg) = message else {
-            continue;
-        };
-        let chunk = Chunk::from_arrow_msg(&arrow_msg).with_context(|| format!("decoding a data chunk of {}", path.display()))?;
+    for chunk in read_chunks(path, StoreKind::Recording)? {
         let entity = entities.entry(chunk.entity_path().to_string()).or_default();
         entity.rows += chunk.num_rows();
         entity.timelines.extend(chunk.timelines().keys().map(ToString::to_string));
@@ -506,6 +576,102 @@ pub fn read_recording(path: &Path) -> anyhow::Result<BTreeMap<String, RecordedEn
     Ok(entities)
 }
 
+/// One view or container of a recording's blueprint, as [`read_layout`] finds it.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct LayoutPart {
+    /// A view's class (`2D`, `TimeSeries`, `TextDocument`, `TextLog`); empty for a container.
+    pub class: String,
+    /// The name the viewer shows on the view's or container's tab.
+    pub name: String,
+    /// A view's entity queries, or a container's children (blueprint paths, in order).
+    pub contents: Vec<String>,
+}
+
+/// A recording's blueprint: its views and containers by blueprint path.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RecordedLayout {
+    pub parts: BTreeMap<String, LayoutPart>,
+}
+
+impl RecordedLayout {
+    /// The views, in no particular order.
+    pub fn views(&self) -> impl Iterator<Item = &LayoutPart> {
+        self.parts.values().filter(|p| !p.class.is_empty())
+    }
+
+    /// The top container: the one part nobody lists as a child.
+    pub fn root(&self) -> Option<&LayoutPart> {
+        let children: BTreeSet<&String> = self.parts.values().flat_map(|p| p.class.is_empty().then_some(&p.contents)).flatten().collect();
+        let mut roots = self.parts.iter().filter(|(path, _)| !children.contains(path));
+        roots.next().filter(|_| roots.next().is_none()).map(|(_, part)| part)
+    }
+
+    /// A container's children, in order.
+    pub fn children<'a>(&'a self, container: &'a LayoutPart) -> impl Iterator<Item = &'a LayoutPart> {
+        container.contents.iter().filter_map(|path| self.parts.get(path))
+    }
+
+    /// The names of the top container's parts, in order: the tabs the viewer opens with.
+    pub fn top_names(&self) -> Vec<&str> {
+        self.root().map(|root| self.children(root).map(|p| p.name.as_str()).collect()).unwrap_or_default()
+    }
+
+    /// The views whose queries include `query`.
+    pub fn views_showing<'a>(&'a self, query: &'a str) -> impl Iterator<Item = &'a LayoutPart> {
+        self.views().filter(move |v| v.contents.iter().any(|q| q == query))
+    }
+}
+
+/// Reads the blueprint a `.rrd` file carries (the layout [`Recorder::send_layout`] sent).
+pub fn read_layout(path: &Path) -> anyhow::Result<RecordedLayout> {
+    let class = ViewBlueprint::descriptor_class_identifier().component;
+    let name = [ViewBlueprint::descriptor_display_name().component, ContainerBlueprint::descriptor_display_name().component];
+    let contents = [ViewContents::descriptor_query().component, ContainerBlueprint::descriptor_contents().component];
+    let mut layout = RecordedLayout::default();
+    for chunk in read_chunks(path, StoreKind::Blueprint)? {
+        let entity = chunk.entity_path().to_string();
+        // A view's queries live in a child entity of the view's own.
+        let owner = entity.strip_suffix("/ViewContents").unwrap_or(&entity).to_string();
+        if !owner.starts_with("/view/") && !owner.starts_with("/container/") {
+            continue;
+        }
+        let part = layout.parts.entry(owner).or_default();
+        let last =
+            |component| chunk.iter_slices::<String>(component).last().map(|texts| texts.iter().map(|t| t.as_str().to_owned()).collect::<Vec<_>>());
+        if let Some(texts) = last(class) {
+            part.class = texts.concat();
+        }
+        for component in name {
+            if let Some(texts) = last(component) {
+                part.name = texts.concat();
+            }
+        }
+        for component in contents {
+            if let Some(texts) = last(component) {
+                part.contents = texts;
+            }
+        }
+    }
+    Ok(layout)
+}
+
+/// The data chunks of the `kind` store (the recording or its blueprint) in a `.rrd` file.
+fn read_chunks(path: &Path, kind: StoreKind) -> anyhow::Result<Vec<Chunk>> {
+    let file = File::open(path).with_context(|| format!("cannot open recording {}", path.display()))?;
+    let messages = DecoderApp::decode_eager(BufReader::new(file)).with_context(|| format!("{} is not a rerun recording", path.display()))?;
+    let mut chunks = Vec::new();
+    for message in messages {
+        let message = message.with_context(|| format!("decoding recording {}", path.display()))?;
+        let LogMsg::ArrowMsg(store, arrow_msg) = message else {
+            continue;
+        };
+        if store.kind() == kind {
+            chunks.push(Chunk::from_arrow_msg(&arrow_msg).with_context(|| format!("decoding a data chunk of {}", path.display()))?);
+        }
+    }
+    Ok(chunks)
+}
+
 /// The `/readme` document: which tools wrote the file, what opens it, where things are.
 fn readme() -> String {
     let rerun_version = rerun::build_info().version;
@@ -515,11 +681,15 @@ fn readme() -> String {
          Open it with the viewer of the same version: `pip install rerun-sdk=={rerun_version}`, \
          then `rerun <file>.rrd`.\n\n\
          * `/env/spec`: the env spec (JSON) the run was made with\n\
-         * `/maze/walls`, `/maze/start`, `/maze/goal`: the maze (metres, z up)\n\
+         The viewer opens it laid out for its kind: the tabs at the top hold an overview, \
+         one tab per episode (failed episodes first) and the documents; hover over a path \
+         or a marker for its label.\n\n\
+         * `/maze/grid`, `/maze/start`, `/maze/goal`: the maze from above (metres, \
+         x right, y down: row 0 of the maze file at the top)\n\
          * `/episodes/<index>/path`: the torso path (green: reached the goal, red: failed), \
          with `start`, `goal` and `waypoints` markers beside it\n\
-         * `/episodes/<index>/torso`, `torso_z`, `action`: per-step data, \
-         on the `{STEP_TIMELINE}` timeline\n\
+         * `/episodes/<index>/torso`, `goal_distance`, `value`, `events`, `torso_z`, `action`: \
+         per-step data, on the `{STEP_TIMELINE}` timeline\n\
          * `/summary/success`, `/summary/steps`: one value per episode, \
          on the `{EPISODE_TIMELINE}` timeline\n\
          * `/dataset/paths`, `/dataset/coverage`: a dataset's trajectories and per-cell visits \
@@ -528,19 +698,83 @@ fn readme() -> String {
     )
 }
 
-/// A flat floor box covering one cell.
-fn cell_marker(grid: &MazeGrid, cell: CellIdx, name: &str, color: Rgba32) -> Boxes3D {
-    let [x, y] = grid.cell_center(cell);
-    let half_cell = (CELL_SIZE / 2.0) as f32;
-    Boxes3D::from_centers_and_half_sizes([[x as f32, y as f32, FLOOR_MARKER_HALF_HEIGHT]], [[half_cell, half_cell, FLOOR_MARKER_HALF_HEIGHT]])
-        .with_colors([color])
-        .with_fill_mode(FillMode::Solid)
-        .with_labels([format!("{name} cell {cell:?}")])
+/// The maze from above with `contents` (entity queries) over it.
+fn maze_view<const N: usize>(name: &str, contents: [&str; N]) -> ContainerLike {
+    let queries = ["/maze/**", "/landmarks/**"].into_iter().chain(contents).map(String::from);
+    Spatial2DView::new(name).with_origin("/").with_contents(queries).into()
 }
 
-/// A point at `xy`, raised so a sphere of `radius` sits on the floor.
-fn lifted([x, y]: [f64; 2], radius: f32) -> [f32; 3] {
-    [x as f32, y as f32, radius]
+/// One episode's tab: its path over the maze beside its distance to the goal, its value (for
+/// agents with one) and its event log (for agents with events).
+fn episode_tab(trace: &EpisodeTrace) -> ContainerLike {
+    let k = trace.index;
+    let name = if trace.success {
+        format!("✓ {k}: task {}, {} steps", trace.task, trace.steps)
+    } else {
+        let [x, y] = *trace.xy.last().expect("a trace starts with its reset position");
+        format!("✗ {k}: task {}, {:.1} m short", trace.task, (x - trace.goal_xy[0]).hypot(y - trace.goal_xy[1]))
+    };
+    let root = format!("/episodes/{k}");
+    let mut side: Vec<ContainerLike> = vec![TimeSeriesView::new("distance to the goal (m)").with_contents([format!("{root}/goal_distance")]).into()];
+    if !trace.values.is_empty() {
+        side.push(TimeSeriesView::new("V(s, g)").with_contents([format!("{root}/value")]).into());
+    }
+    if !trace.events.is_empty() {
+        side.push(TextLogView::new("events").with_contents([format!("{root}/events")]).into());
+    }
+    let path = Spatial2DView::new(format!("episode {k}")).with_origin("/").with_contents([
+        "/maze/**".to_string(),
+        "/landmarks/**".into(),
+        format!("{root}/**"),
+    ]);
+    Horizontal::new([path.into(), Vertical::new(side).into()]).with_column_shares([3.0, 2.0]).with_name(name).into()
+}
+
+/// Where a training curve `<split>/<metric>` is plotted: its group (the network, for the
+/// training and validation splits the metric's first part, so `value/loss`,
+/// `value.goal_rep/grad_norm` and `value/mean` go together; `speed` for a bare metric such as
+/// `steps_per_second`; `evaluation`; or a preparation stage, `prepare/<stage>`) and the plot in
+/// the group. A plot holds one quantity: the training and validation values of a metric, or
+/// the gradient norms of all the network's parts, never quantities of different scales.
+fn curve_place(curve: &str) -> (String, String) {
+    let (split, metric) = curve.split_once('/').unwrap_or(("", curve));
+    let (group, metric) = match (split, metric.split_once('/')) {
+        ("eval", _) => ("evaluation", metric),
+        ("train" | "val", None) => ("speed", metric),
+        ("train" | "val", Some(_)) => (metric.split(['/', '.']).next().unwrap_or(metric), metric),
+        // `prepare/<stage>/<metric>`: grouped by the metric's network, else by the stage.
+        (_, Some((stage, metric))) => (if metric.contains('/') { metric.split(['/', '.']).next().unwrap_or(metric) } else { stage }, metric),
+        (_, None) => (split, metric),
+    };
+    let plot = if metric.ends_with("grad_norm") { "gradient norm" } else { metric.strip_prefix(group).unwrap_or(metric).trim_start_matches('/') };
+    (group.to_string(), format!("{group}: {}", plot.replace('_', " ")))
+}
+
+/// The outline of one cell.
+fn cell_marker(grid: &MazeGrid, cell: CellIdx, name: &str, color: Rgba32) -> Boxes2D {
+    let [x, y] = grid.cell_center(cell);
+    let half_cell = (CELL_SIZE / 2.0) as f32;
+    Boxes2D::from_centers_and_half_sizes([[x as f32, y as f32]], [[half_cell, half_cell]])
+        .with_colors([color])
+        .with_radii([0.12])
+        .with_labels([format!("{name} cell {cell:?}")])
+        .with_show_labels(false)
+        .with_draw_order(MARKER_DRAW_ORDER)
+}
+
+/// Markers at `points`, their labels (if any) shown on hover only.
+fn marker(points: impl IntoIterator<Item = [f64; 2]>, radius: f32, color: Rgba32) -> Points2D {
+    Points2D::new(points.into_iter().map(flat)).with_radii([radius]).with_colors([color]).with_show_labels(false).with_draw_order(MARKER_DRAW_ORDER)
+}
+
+/// The static style of a marker whose positions come per step.
+fn marker_style(radius: f32, color: Rgba32) -> Points2D {
+    Points2D::update_fields().with_radii([radius]).with_colors([color]).with_show_labels(false).with_draw_order(MARKER_DRAW_ORDER)
+}
+
+/// A world xy as the 2D views draw it.
+fn flat([x, y]: [f64; 2]) -> [f32; 2] {
+    [x as f32, y as f32]
 }
 
 /// Steps `0..len` on the step timeline.

@@ -21,7 +21,7 @@ use waymark_registry::Registry;
 
 use crate::evaluate::{Summary, run_episodes};
 use crate::progress::Progress;
-use crate::record::Recorder;
+use crate::record::{Layout, Recorder};
 use crate::run::{MetricsRow, RunFile, agent_context, checkpoints, load_agent, preset_dataset, read_metrics, save_checkpoint, streams};
 
 /// What to train.
@@ -315,5 +315,6 @@ fn write_curves(dir: &Path, run: &RunFile, spec_json: &str, rows: &[MetricsRow])
     for (name, (steps, values)) in &curves {
         recorder.log_curve(&format!("curves/{name}"), steps, values)?;
     }
+    recorder.send_layout(Layout::Training(&curves.keys().cloned().collect::<Vec<_>>()))?;
     recorder.finish()
 }

@@ -5,7 +5,7 @@ use common::{TempDir, json, stderr, waymark};
 
 use std::path::Path;
 
-use waymark::record::read_recording;
+use waymark::record::{read_layout, read_recording};
 
 const SMALL: [&str; 4] = ["--episodes", "4", "--steps", "100"];
 
@@ -36,9 +36,10 @@ fn collect_caches_inspects_records_and_validates() {
     assert_eq!(summary["coverage"]["rows_outside"], 0);
     assert!(summary["coverage"]["visited_cells"].as_u64().unwrap() >= 4);
     let entities = read_recording(&rrd).unwrap();
-    for e in ["/maze/walls", "/dataset/paths", "/dataset/coverage"] {
+    for e in ["/maze/grid", "/dataset/paths", "/dataset/coverage"] {
         assert!(entities.contains_key(e), "{e} missing: {:?}", entities.keys());
     }
+    assert_eq!(read_layout(&rrd).unwrap().views_showing("/dataset/**").count(), 1, "the coverage map");
     let text = waymark(&tmp.0, &["dataset", "inspect", &path]);
     assert!(String::from_utf8_lossy(&text.stdout).contains("free cells visited"));
 

@@ -6,7 +6,7 @@ use common::TempDir;
 use std::path::PathBuf;
 use std::process::Command;
 
-use waymark::record::read_recording;
+use waymark::record::{read_layout, read_recording};
 use waymark_datasets::npy::{self, Array2};
 
 fn waymark(args: &[&str]) -> std::process::Output {
@@ -27,9 +27,12 @@ fn oracle_beats_random_and_records_every_episode() {
     assert_eq!(oracle["success_rate"], 1.0, "{oracle}");
     assert_eq!(oracle["spec"]["id"], "antmaze-medium-v0");
     let entities = read_recording(&rrd).unwrap();
-    for e in ["/maze/walls", "/env/spec", "/episodes/0/path", "/episodes/2/torso_z", "/episodes/2/action"] {
+    for e in ["/maze/grid", "/env/spec", "/episodes/0/path", "/episodes/2/torso_z", "/episodes/2/action"] {
         assert!(entities.contains_key(e), "{e} missing: {:?}", entities.keys());
     }
+    let tabs = read_layout(&rrd).unwrap().top_names().into_iter().map(String::from).collect::<Vec<_>>();
+    assert_eq!(tabs.len(), 5, "overview, 3 episodes, documents: {tabs:?}");
+    assert!(tabs[0] == "overview" && tabs[1].starts_with("✓ 0: task 0, ") && tabs[4] == "documents", "{tabs:?}");
     let random = json(&waymark(&["rollout", "pointmaze-large-v0", "--policy", "random", "--episodes", "3", "--json"]));
     assert_eq!(random["success_rate"], 0.0, "{random}");
     // The same seed gives the same report.

@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use waymark::record::read_recording;
+use waymark::record::{read_layout, read_recording};
 use waymark_learn::nn::checkpoint;
 
 /// A preset small enough for tests: tiny nets and data, checkpoints every 100 steps.
@@ -40,6 +40,10 @@ fn train_then_eval_with_recordings() {
     let curves = read_recording(&run.join("train.rrd")).unwrap();
     assert!(curves.contains_key("/curves/train/actor/loss") && curves.contains_key("/curves/val/actor/loss"), "{:?}", curves.keys());
     assert_eq!(curves["/curves/train/actor/loss"].rows, train_losses.len(), "one row per logged step");
+    let layout = read_layout(&run.join("train.rrd")).unwrap();
+    assert_eq!(layout.top_names(), ["curves", "documents"]);
+    let actor: Vec<_> = layout.views_showing("/curves/train/actor/loss").collect();
+    assert!(actor.len() == 1 && actor[0].class == "TimeSeries" && actor[0].name == "actor: loss", "{actor:?}");
 
     let rrd = tmp.0.join("eval.rrd");
     let eval = json(&waymark(&tmp.0, &["eval", run_s, "--episodes", "3", "--record", rrd.to_str().unwrap(), "--json"]));
@@ -51,9 +55,11 @@ fn train_then_eval_with_recordings() {
     assert!(run.join("eval.e3.json").exists() && !run.join("eval.json").exists());
     assert_eq!(eval["succeeded"]["episodes"].as_u64().unwrap() + eval["failed"]["episodes"].as_u64().unwrap(), 3, "{eval}");
     let entities = read_recording(&rrd).unwrap();
-    for e in ["/episodes/0/path", "/episodes/2/torso", "/maze/walls", "/run/config"] {
+    for e in ["/episodes/0/path", "/episodes/2/torso", "/maze/grid", "/run/config"] {
         assert!(entities.contains_key(e), "{e} missing from {:?}", entities.keys());
     }
+    let tabs = read_layout(&rrd).unwrap().top_names().into_iter().map(String::from).collect::<Vec<_>>();
+    assert_eq!(tabs.len(), 5, "overview, 3 episodes, documents: {tabs:?}");
 
     // An ant run evaluated on the point mass: the checkpoint's shapes do not fit, said in words.
     let err = stderr(&waymark(&tmp.0, &["eval", run_s, "--env", "pointmaze-medium-v0", "--episodes", "1"]));

@@ -8,7 +8,7 @@ use anyhow::{Result, bail};
 use clap::Subcommand;
 use serde::Serialize;
 
-use waymark::record::Recorder;
+use waymark::record::{Layout, Recorder};
 use waymark_datasets::check::{CheckReport, ensure_fits, validate};
 use waymark_datasets::summary::{Summary, heat_map, summarize};
 use waymark_datasets::{Dataset, read_dataset};
@@ -82,6 +82,7 @@ fn inspect(file: &Path, env: Option<&str>, record: Option<&Path>, json: bool, re
             .map(|rows| rows.map(|i| [f64::from(obs.row(i)[0]), f64::from(obs.row(i)[1])]).collect())
             .collect();
         recorder.log_dataset(&config.maze.grid, &paths, &coverage.visits)?;
+        recorder.send_layout(Layout::Dataset)?;
         recorder.finish()?;
     }
     if json {

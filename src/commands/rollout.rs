@@ -8,7 +8,7 @@ use clap::{Args, ValueEnum};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use waymark::record::{EpisodeTrace, Recorder, task_counts};
+use waymark::record::{EpisodeTrace, Layout, Recorder, task_counts};
 use waymark_base::rng::{derive_seed, rng_from_seed};
 use waymark_datasets::collect::MAX_ACTION_NOISE;
 use waymark_datasets::settings::D4RL_ACTION_NOISE;
@@ -109,6 +109,8 @@ pub fn run(args: RolloutArgs, registry: &Registry) -> Result<()> {
         for trace in &traces {
             recorder.log_episode(trace)?;
         }
+        recorder.log_document("rollout/report", &serde_json::to_string_pretty(&report)?)?;
+        recorder.send_layout(Layout::Episodes(&traces))?;
         recorder.finish()?;
     }
     if args.json {
