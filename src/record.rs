@@ -49,7 +49,7 @@ use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail, ensure};
-use rerun::blueprint::components::PanelState;
+use rerun::blueprint::components::{PanelState, PlayState};
 use rerun::blueprint::{
     Blueprint, BlueprintActivation, BlueprintPanel, ContainerLike, Grid, Horizontal, SelectionPanel, Spatial2DView, Tabs, TextDocumentView,
     TextLogView, TimePanel, TimeSeriesView, Vertical,
@@ -58,8 +58,8 @@ use rerun::external::re_log_encoding::DecoderApp;
 use rerun::external::re_sdk_types::blueprint::archetypes::{ContainerBlueprint, ViewBlueprint, ViewContents};
 use rerun::log::{Chunk, LogMsg};
 use rerun::{
-    ApplicationId, Boxes2D, Image, LineStrips2D, Points2D, RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, StoreKind, TextDocument,
-    TextLog, TimeColumn, Transform3D, datatypes::Rgba32,
+    ApplicationId, Boxes2D, Image, LineStrips2D, Points2D, RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, SeriesPoints, StoreKind,
+    TextDocument, TextLog, TimeColumn, Transform3D, datatypes::Rgba32,
 };
 use waymark_base::atomic::temp_path;
 use waymark_envs::maze::{CELL_SIZE, CellIdx, MazeGrid};
@@ -201,10 +201,14 @@ pub enum Layout<'a> {
     Episodes(&'a [EpisodeTrace]),
     /// A dataset: its coverage of the maze and its trajectories, beside the documents.
     Dataset,
-    /// Training: one plot per network over the `/curves/<split>/<metric>` entities named here
-    /// (`<split>/<metric>`, as `train.rrd` logs them), the evaluation curves, the documents.
+    /// Training, over the `/curves/<split>/<metric>` entities named here (`<split>/<metric>`,
+    /// as `train.rrd` logs them): an overview (every network's loss, the success rate, the
+    /// speed), then a tab per network or stage with a plot per quantity, then the documents.
     Training(&'a [String]),
 }
+
+/// Curves of at most this many points get markers on their points ([`Recorder::log_curve`]).
+const SPARSE_CURVE_POINTS: usize = 20;
 
 /// The most episodes that get a tab of their own (the failed first); the overview shows all.
 pub const MAX_EPISODE_TABS: usize = 100;
@@ -235,7 +239,7 @@ impl Recorder {
         self.log_grid_image("maze/grid", grid, 0.0, |cell| if grid.is_free(cell) { FLOOR_COLOR } else { WALL_PIXEL })?;
         self.stream.log_static("maze/start", &cell_marker(grid, grid.start(), "start", START_COLOR))?;
         self.stream.log_static("maze/goal", &cell_marker(grid, grid.goal(), "goal", GOAL_COLOR))?;
-        Ok(())
+        self.flush_static()
     }
 
     /// An image of the grid, a pixel per cell coloured by `color`, at `entity` with the
@@ -263,7 +267,8 @@ impl Recorder {
             let t = ((1 + v) as f32).ln() / ((1 + max) as f32).ln();
             [(255.0 * t) as u8, 60, (255.0 * (1.0 - t)) as u8]
         };
-        self.log_grid_image("dataset/coverage", grid, 1.0, |(i, j)| if grid.is_free((i, j)) { heat(visits[i][j]) } else { WALL_PIXEL })
+        self.log_grid_image("dataset/coverage", grid, 1.0, |(i, j)| if grid.is_free((i, j)) { heat(visits[i][j]) } else { WALL_PIXEL })?;
+        self.flush_static()
     }
 
     /// Logs one episode: static path and markers, per-step series in bulk, and its summary.
@@ -306,13 +311,23 @@ impl Recorder {
             self.stream.log_static(format!("{root}/waypoints"), &marker(episode.waypoints.iter().copied(), WAYPOINT_RADIUS, WAYPOINT_COLOR))?;
         }
 
-        // Per step: one column send per entity. Styling is static so it is stored once.
+        // The styles of the per-step entities, static so they are stored once.
         let torso = format!("{root}/torso");
+        let subgoal = format!("{root}/subgoal");
+        let action = format!("{root}/action");
         self.stream.log_static(torso.as_str(), &marker_style(TORSO_RADIUS, TORSO_COLOR))?;
+        if !episode.subgoals.is_empty() {
+            self.stream.log_static(subgoal.as_str(), &marker_style(WAYPOINT_RADIUS, SUBGOAL_COLOR))?;
+        }
+        if action_dim > 0 {
+            self.stream.log_static(action.as_str(), &SeriesLines::new().with_names((0..action_dim).map(|d| format!("a{d}"))))?;
+        }
+        self.log_event_styles(&root, &episode.events)?;
+        self.flush_static()?;
+
+        // Per step: one column send per entity.
         self.stream.send_columns(torso.as_str(), [step_column(positions.len())], Points2D::new(positions).columns_of_unit_batches()?)?;
         if !episode.subgoals.is_empty() {
-            let subgoal = format!("{root}/subgoal");
-            self.stream.log_static(subgoal.as_str(), &marker_style(WAYPOINT_RADIUS, SUBGOAL_COLOR))?;
             self.stream.send_columns(
                 subgoal.as_str(),
                 [step_column(episode.subgoals.len())],
@@ -325,8 +340,6 @@ impl Recorder {
         self.send_step_series(&format!("{root}/goal_distance"), &distances)?;
         self.send_step_series(&format!("{root}/torso_z"), &episode.torso_z)?;
         if action_dim > 0 {
-            let action = format!("{root}/action");
-            self.stream.log_static(action.as_str(), &SeriesLines::new().with_names((0..action_dim).map(|d| format!("a{d}"))))?;
             self.stream.send_columns(
                 action.as_str(),
                 [step_column(episode.actions.len())],
@@ -345,9 +358,46 @@ impl Recorder {
         Ok(())
     }
 
+    /// The kinds of `events` drawn on the maze, each with its events that have points, and
+    /// whether it is drawn as paths (a plan through its landmarks) rather than points.
+    fn drawn_event_kinds(events: &[AgentEvent]) -> Vec<(&'static str, Vec<&AgentEvent>, bool)> {
+        let mut kinds: Vec<&'static str> = events.iter().map(|e| e.kind).collect();
+        kinds.sort_unstable();
+        kinds.dedup();
+        kinds
+            .into_iter()
+            .filter_map(|kind| {
+                let drawn: Vec<&AgentEvent> = events.iter().filter(|e| e.kind == kind && !e.points.is_empty()).collect();
+                let as_paths = drawn.iter().any(|e| e.points.len() > 1);
+                (!drawn.is_empty()).then_some((kind, drawn, as_paths))
+            })
+            .collect()
+    }
+
+    /// The static style of each event kind drawn on the maze under `{root}/{kind}`. Event texts
+    /// are in the event log; drawn over the maze they would cover each other.
+    fn log_event_styles(&self, root: &str, events: &[AgentEvent]) -> anyhow::Result<()> {
+        for (kind, _, as_paths) in Self::drawn_event_kinds(events) {
+            let entity = format!("{root}/{kind}");
+            if as_paths {
+                self.stream.log_static(
+                    entity.as_str(),
+                    &LineStrips2D::update_fields()
+                        .with_radii([PATH_RADIUS])
+                        .with_colors([PLAN_COLOR])
+                        .with_show_labels(false)
+                        .with_draw_order(PATH_DRAW_ORDER),
+                )?;
+            } else {
+                self.stream.log_static(entity.as_str(), &marker_style(MARKER_RADIUS, PLAN_COLOR))?;
+            }
+        }
+        Ok(())
+    }
+
     /// An agent's events on the step timeline, one send per entity: a text line each in
     /// `{root}/events`, and their points under `{root}/{kind}` (a plan as a path through its
-    /// landmarks, a reached landmark as a point).
+    /// landmarks, a reached landmark as a point), styled by [`Self::log_event_styles`].
     fn log_events(&self, root: &str, events: &[AgentEvent]) -> anyhow::Result<()> {
         if events.is_empty() {
             return Ok(());
@@ -367,26 +417,10 @@ impl Recorder {
             [TimeColumn::new_sequence(STEP_TIMELINE, texts.iter().map(|t| t.0).collect::<Vec<_>>())],
             TextLog::update_fields().with_many_text(texts.into_iter().map(|t| t.1)).columns_of_unit_batches()?,
         )?;
-        let mut kinds: Vec<&str> = events.iter().map(|e| e.kind).collect();
-        kinds.sort_unstable();
-        kinds.dedup();
-        for kind in kinds {
-            let drawn: Vec<&AgentEvent> = events.iter().filter(|e| e.kind == kind && !e.points.is_empty()).collect();
-            if drawn.is_empty() {
-                continue;
-            }
+        for (kind, drawn, as_paths) in Self::drawn_event_kinds(events) {
             let entity = format!("{root}/{kind}");
             let labels = drawn.iter().map(|e| e.label.clone());
-            // Event texts are in the event log; drawn over the maze they would cover each other.
-            if drawn.iter().any(|e| e.points.len() > 1) {
-                self.stream.log_static(
-                    entity.as_str(),
-                    &LineStrips2D::update_fields()
-                        .with_radii([PATH_RADIUS])
-                        .with_colors([PLAN_COLOR])
-                        .with_show_labels(false)
-                        .with_draw_order(PATH_DRAW_ORDER),
-                )?;
+            if as_paths {
                 let strips = drawn.iter().map(|e| e.points.clone());
                 self.stream.send_columns(
                     entity.as_str(),
@@ -394,12 +428,20 @@ impl Recorder {
                     LineStrips2D::new(strips).with_labels(labels).columns_of_unit_batches()?,
                 )?;
             } else {
-                self.stream.log_static(entity.as_str(), &marker_style(MARKER_RADIUS, PLAN_COLOR))?;
                 let points = drawn.iter().map(|e| e.points[0]);
                 self.stream.send_columns(entity.as_str(), [steps(&drawn)], Points2D::new(points).with_labels(labels).columns_of_unit_batches()?)?;
             }
         }
         Ok(())
+    }
+
+    /// Writes out the static data rerun's batcher holds. `log_static` goes through the batcher
+    /// while `send_columns` writes at once, so without this the static styles and the maze
+    /// land in the file after the per-step data, and a viewer that draws before it has read
+    /// the whole file (a large file loading, `--screenshot-to`) shows the steps unstyled, with
+    /// their labels on and no maze under them.
+    fn flush_static(&self) -> anyhow::Result<()> {
+        self.stream.flush_blocking().context("writing the recording's static data")
     }
 
     /// The agent's landmarks, statically: sample points of the free cells coloured by their
@@ -425,7 +467,7 @@ impl Recorder {
                 .with_show_labels(false)
                 .with_draw_order(MARKER_DRAW_ORDER),
         )?;
-        Ok(())
+        self.flush_static()
     }
 
     /// One scalar per step on the step timeline, in one send; nothing for an empty series.
@@ -437,8 +479,15 @@ impl Recorder {
     }
 
     /// Logs a whole training curve in one call: `values[k]` at training step `steps[k]`.
+    /// A curve of few points (an evaluation's learning curve) is drawn with markers as well:
+    /// a line alone shows nothing of a single point.
     pub fn log_curve(&self, entity: &str, steps: &[i64], values: &[f64]) -> anyhow::Result<()> {
         ensure!(steps.len() == values.len(), "curve {entity}: {} steps for {} values", steps.len(), values.len());
+        if steps.len() <= SPARSE_CURVE_POINTS {
+            self.stream.log_static(entity, &SeriesLines::new().with_widths([1.5]))?;
+            self.stream.log_static(entity, &SeriesPoints::new().with_marker_sizes([4.0]))?;
+            self.flush_static()?;
+        }
         self.stream.send_columns(
             entity,
             [TimeColumn::new_sequence(TRAIN_STEP_TIMELINE, steps.iter().copied())],
@@ -455,7 +504,8 @@ impl Recorder {
     }
 
     /// Sends the blueprint of `layout`: the viewer opens the file laid out for its job, the
-    /// tree and selection panels folded away so the views get the window.
+    /// tree and selection panels folded away so the views get the window, playback paused (a
+    /// playing or following time cursor narrows every plot to a window around it).
     pub fn send_layout(&self, layout: Layout) -> anyhow::Result<()> {
         // The latest document first (an evaluation's report before the run's config).
         let mut views: Vec<ContainerLike> = self
@@ -498,20 +548,26 @@ impl Recorder {
                     let (group, plot) = curve_place(curve);
                     groups.entry(group).or_default().entry(plot).or_default().push(format!("/curves/{curve}"));
                 }
-                let groups: Vec<ContainerLike> = groups
-                    .into_iter()
-                    .map(|(group, plots)| {
-                        let plots = plots.into_iter().map(|(name, entities)| TimeSeriesView::new(name).with_contents(entities).into());
-                        Grid::new(plots).with_name(group).into()
-                    })
-                    .collect();
-                (Tabs::new([Grid::new(groups).with_name("curves").into(), documents]).into(), TRAIN_STEP_TIMELINE)
+                let plot =
+                    |name: &str, entities: &[String]| -> ContainerLike { TimeSeriesView::new(name).with_contents(entities.iter().cloned()).into() };
+                // The overview: each network's losses, the success rate and the speed.
+                let headline = |name: &str| name.ends_with("loss") || name == "evaluation: success rate" || name == "speed: steps per second";
+                let overview: Vec<ContainerLike> =
+                    groups.values().flatten().filter(|(name, _)| headline(name)).map(|(name, entities)| plot(name, entities)).collect();
+                let mut tabs: Vec<ContainerLike> = vec![Grid::new(overview).with_name("overview").into()];
+                tabs.extend(
+                    groups
+                        .iter()
+                        .map(|(group, plots)| Grid::new(plots.iter().map(|(name, entities)| plot(name, entities))).with_name(group.as_str()).into()),
+                );
+                tabs.push(documents);
+                (Tabs::new(tabs).into(), TRAIN_STEP_TIMELINE)
             }
         };
         Blueprint::new(root)
             .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
             .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
-            .with_time_panel(TimePanel::new().with_timeline(timeline).with_state(PanelState::Collapsed))
+            .with_time_panel(TimePanel::new().with_timeline(timeline).with_play_state(PlayState::Paused).with_state(PanelState::Collapsed))
             .send(&self.stream, BlueprintActivation::default())?;
         Ok(())
     }
@@ -543,9 +599,9 @@ impl Drop for Recorder {
 /// What a recording file holds for one entity.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct RecordedEntity {
-    /// Short archetype names, e.g. `Boxes3D`.
+    /// Short archetype names, e.g. `Boxes2D`.
     pub archetypes: BTreeSet<String>,
-    /// Component identifiers, e.g. `Boxes3D:half_sizes`.
+    /// Component identifiers, e.g. `Boxes2D:half_sizes`.
     pub components: BTreeSet<String>,
     /// Timelines the entity's data is indexed by; empty when it is all static.
     pub timelines: BTreeSet<String>,

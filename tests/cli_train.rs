@@ -39,11 +39,13 @@ fn train_then_eval_with_recordings() {
     assert!(train_losses.last().unwrap() < train_losses.first().unwrap(), "{train_losses:?}");
     let curves = read_recording(&run.join("train.rrd")).unwrap();
     assert!(curves.contains_key("/curves/train/actor/loss") && curves.contains_key("/curves/val/actor/loss"), "{:?}", curves.keys());
-    assert_eq!(curves["/curves/train/actor/loss"].rows, train_losses.len(), "one row per logged step");
+    // A row per logged step, and the two static rows that give a curve of so few points markers.
+    assert_eq!(curves["/curves/train/actor/loss"].rows, train_losses.len() + 2);
+    assert!(curves["/curves/train/actor/loss"].archetypes.contains("SeriesPoints"));
     let layout = read_layout(&run.join("train.rrd")).unwrap();
-    assert_eq!(layout.top_names(), ["curves", "documents"]);
+    assert_eq!(layout.top_names(), ["overview", "actor", "speed", "documents"]);
     let actor: Vec<_> = layout.views_showing("/curves/train/actor/loss").collect();
-    assert!(actor.len() == 1 && actor[0].class == "TimeSeries" && actor[0].name == "actor: loss", "{actor:?}");
+    assert!(actor.len() == 2 && actor.iter().all(|v| v.class == "TimeSeries" && v.name == "actor: loss"), "in the overview and its tab: {actor:?}");
 
     let rrd = tmp.0.join("eval.rrd");
     let eval = json(&waymark(&tmp.0, &["eval", run_s, "--episodes", "3", "--record", rrd.to_str().unwrap(), "--json"]));

@@ -181,7 +181,8 @@ fn training_and_dataset_layouts_group_what_belongs_together() {
     recorder.send_layout(Layout::Training(&curves.map(String::from))).unwrap();
     recorder.finish().unwrap();
     let layout = read_layout(&path).unwrap();
-    assert_eq!(layout.top_names(), ["curves", "documents"]);
+    assert_eq!(layout.top_names(), ["overview", "evaluation", "low_actor", "planner", "speed", "value", "documents"]);
+    // Every plot by name (the overview repeats some: the same name holds the same curves).
     let plots: BTreeMap<&str, BTreeSet<&str>> =
         layout.views().filter(|v| v.class == "TimeSeries").map(|v| (v.name.as_str(), v.contents.iter().map(String::as_str).collect())).collect();
     let expected: BTreeMap<&str, BTreeSet<&str>> = [
@@ -198,9 +199,13 @@ fn training_and_dataset_layouts_group_what_belongs_together() {
     ]
     .into();
     assert_eq!(plots, expected);
-    let curves_tab = layout.children(layout.root().unwrap()).next().unwrap();
-    let groups: BTreeSet<&str> = layout.children(curves_tab).map(|g| g.name.as_str()).collect();
-    assert_eq!(groups, ["evaluation", "low_actor", "planner", "speed", "value"].into());
+    let tab = |name: &str| {
+        let root = layout.root().unwrap();
+        let tab = layout.children(root).find(|t| t.name == name).unwrap();
+        layout.children(tab).map(|v| v.name.as_str()).collect::<BTreeSet<_>>()
+    };
+    assert_eq!(tab("overview"), ["value: loss", "low_actor: loss", "planner: loss", "speed: steps per second", "evaluation: success rate"].into());
+    assert_eq!(tab("value"), ["value: loss", "value: mean", "value: gradient norm"].into());
 
     let path = dir.0.join("dataset.rrd");
     let recorder = Recorder::create(&path, "waymark_test", SPEC_JSON).unwrap();
