@@ -209,7 +209,8 @@ fn a_preset_with_eval_at_gives_learning_curves() {
     // The curve's checkpoint is kept beside the last two; the run's recording has the curve.
     assert!(run.join("checkpoints/step-000000100.safetensors").exists());
     let curves = read_recording(&run.join("train.rrd")).unwrap();
-    assert_eq!(curves["/curves/eval/success_rate"].rows, 1, "{:?}", curves.keys());
+    // One evaluation, and the two static rows that give so short a curve its markers.
+    assert_eq!(curves["/curves/eval/success_rate"].rows, 1 + 2, "{:?}", curves.keys());
     // Both cells hold a curve: the own env's from training, the other env's from the kept checkpoint.
     for (cell, report) in [
         ("gcbc__antmaze-medium-diverse-v0__seed0", None),
