@@ -86,3 +86,43 @@ def test_each_sub_env_can_take_its_own_task():
         envs.reset(options={"task": [1, 2]})
     with pytest.raises(ValueError, match="task index"):
         envs.reset(options={"task": [0, 50, 1]})
+
+
+def test_step_releases_the_gil():
+    """Other Python threads run while the Rust threads step: a thread counting in a loop moves on
+    during a `step` call. The switch interval is set far beyond the test's length, so the only
+    way the counting thread gets the GIL from the main thread is the main thread letting go of
+    it: the count cannot move between two reads around a call that holds it."""
+    import sys
+    import threading
+    import time
+
+    envs = waymark.make_vec("antmaze-medium-v0", 64)
+    envs.reset(seed=0)
+    actions = np.zeros((64, 8), dtype=np.float64)
+    count, stop, running = [0], threading.Event(), threading.Event()
+
+    def spin():
+        running.set()
+        while not stop.is_set():
+            count[0] += 1
+            if count[0] % 1000 == 0:
+                time.sleep(0)  # lets the main thread have the GIL back between its calls
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(60.0)
+    thread = threading.Thread(target=spin)
+    try:
+        thread.start()
+        running.wait()
+        moved = []
+        for _ in range(5):
+            before = count[0]
+            envs.step(actions)
+            moved.append(count[0] - before)
+    finally:
+        stop.set()
+        thread.join()
+        sys.setswitchinterval(interval)
+        envs.close()
+    assert min(moved) > 0, moved
