@@ -24,7 +24,7 @@ use waymark_learn::{Agent, RecordingHooks, Rows};
 use waymark_registry::{EnvSpec, Registry};
 
 use crate::progress::Progress;
-use crate::record::{EpisodeTrace, Layout, Recorder, task_counts};
+use crate::record::{EpisodeTrace, Layout, Recorder, distance, task_counts};
 use crate::run::{RunFile, agent_context, load_agent};
 
 /// Envs stepped together; more only adds memory once both cores are busy.
@@ -140,7 +140,7 @@ impl Outcome {
         let mut outcome = Outcome::default();
         for trace in traces {
             outcome.episodes += 1;
-            outcome.mean_final_distance += final_distance(trace);
+            outcome.mean_final_distance += trace.final_distance();
             let mut seen = BTreeSet::new();
             for event in &trace.events {
                 let counts = outcome.events.entry(event.kind).or_default();
@@ -173,15 +173,6 @@ impl Outcome {
         }
         line
     }
-}
-
-fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
-    (a[0] - b[0]).hypot(a[1] - b[1])
-}
-
-/// How far from the goal an episode ended (m).
-fn final_distance(trace: &EpisodeTrace) -> f64 {
-    distance(*trace.xy.last().expect("a trace has its start"), trace.goal_xy)
 }
 
 /// How an evaluation departs from the run's own protocol, which names its report.
@@ -244,7 +235,7 @@ impl Summary {
             successes,
             success_rate: successes as f64 / traces.len().max(1) as f64,
             mean_start_distance: mean(&|t| distance(t.start_xy, t.goal_xy)),
-            mean_final_distance: mean(&final_distance),
+            mean_final_distance: mean(&EpisodeTrace::final_distance),
         }
     }
 }

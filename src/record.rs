@@ -159,6 +159,16 @@ impl EpisodeTrace {
         }
     }
 
+    /// Metres from the torso to the goal at each of `xy`.
+    pub fn goal_distances(&self) -> impl Iterator<Item = f64> + '_ {
+        self.xy.iter().map(|&xy| distance(xy, self.goal_xy))
+    }
+
+    /// How far from the goal the episode ended (m).
+    pub fn final_distance(&self) -> f64 {
+        distance(*self.xy.last().expect("a trace starts with its reset position"), self.goal_xy)
+    }
+
     /// Appends one step: the action applied and where it left the robot.
     pub fn push_step(&mut self, env: &MazeEnv, step: &Step, action: Vec<f64>) {
         self.xy.push(env.xy());
@@ -169,6 +179,11 @@ impl EpisodeTrace {
         self.steps += 1;
         self.success = step.terminated;
     }
+}
+
+/// Euclidean distance between two points of the maze's plane (m).
+pub fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
 /// `(episodes, successes)` of each task, for the tasks `0..num_tasks` that have episodes
@@ -322,7 +337,8 @@ impl Recorder {
         if action_dim > 0 {
             self.stream.log_static(action.as_str(), &SeriesLines::new().with_names((0..action_dim).map(|d| format!("a{d}"))))?;
         }
-        self.log_event_styles(&root, &episode.events)?;
+        let drawn_events = drawn_event_kinds(&episode.events);
+        self.log_event_styles(&root, &drawn_events)?;
         self.flush_static()?;
 
         // Per step: one column send per entity.
@@ -334,10 +350,9 @@ impl Recorder {
                 Points2D::new(episode.subgoals.iter().map(|&xy| flat(xy))).columns_of_unit_batches()?,
             )?;
         }
-        self.log_events(&root, &episode.events)?;
+        self.log_events(&root, &episode.events, &drawn_events)?;
         self.send_step_series(&format!("{root}/value"), &episode.values)?;
-        let distances: Vec<f64> = episode.xy.iter().map(|&[x, y]| (x - episode.goal_xy[0]).hypot(y - episode.goal_xy[1])).collect();
-        self.send_step_series(&format!("{root}/goal_distance"), &distances)?;
+        self.send_step_series(&format!("{root}/goal_distance"), &episode.goal_distances().collect::<Vec<_>>())?;
         self.send_step_series(&format!("{root}/torso_z"), &episode.torso_z)?;
         if action_dim > 0 {
             self.stream.send_columns(
@@ -358,26 +373,10 @@ impl Recorder {
         Ok(())
     }
 
-    /// The kinds of `events` drawn on the maze, each with its events that have points, and
-    /// whether it is drawn as paths (a plan through its landmarks) rather than points.
-    fn drawn_event_kinds(events: &[AgentEvent]) -> Vec<(&'static str, Vec<&AgentEvent>, bool)> {
-        let mut kinds: Vec<&'static str> = events.iter().map(|e| e.kind).collect();
-        kinds.sort_unstable();
-        kinds.dedup();
-        kinds
-            .into_iter()
-            .filter_map(|kind| {
-                let drawn: Vec<&AgentEvent> = events.iter().filter(|e| e.kind == kind && !e.points.is_empty()).collect();
-                let as_paths = drawn.iter().any(|e| e.points.len() > 1);
-                (!drawn.is_empty()).then_some((kind, drawn, as_paths))
-            })
-            .collect()
-    }
-
     /// The static style of each event kind drawn on the maze under `{root}/{kind}`. Event texts
     /// are in the event log; drawn over the maze they would cover each other.
-    fn log_event_styles(&self, root: &str, events: &[AgentEvent]) -> anyhow::Result<()> {
-        for (kind, _, as_paths) in Self::drawn_event_kinds(events) {
+    fn log_event_styles(&self, root: &str, drawn_events: &[DrawnEvents]) -> anyhow::Result<()> {
+        for &(kind, _, as_paths) in drawn_events {
             let entity = format!("{root}/{kind}");
             if as_paths {
                 self.stream.log_static(
@@ -398,7 +397,7 @@ impl Recorder {
     /// An agent's events on the step timeline, one send per entity: a text line each in
     /// `{root}/events`, and their points under `{root}/{kind}` (a plan as a path through its
     /// landmarks, a reached landmark as a point), styled by [`Self::log_event_styles`].
-    fn log_events(&self, root: &str, events: &[AgentEvent]) -> anyhow::Result<()> {
+    fn log_events(&self, root: &str, events: &[AgentEvent], drawn_events: &[DrawnEvents]) -> anyhow::Result<()> {
         if events.is_empty() {
             return Ok(());
         }
@@ -417,19 +416,19 @@ impl Recorder {
             [TimeColumn::new_sequence(STEP_TIMELINE, texts.iter().map(|t| t.0).collect::<Vec<_>>())],
             TextLog::update_fields().with_many_text(texts.into_iter().map(|t| t.1)).columns_of_unit_batches()?,
         )?;
-        for (kind, drawn, as_paths) in Self::drawn_event_kinds(events) {
+        for (kind, drawn, as_paths) in drawn_events {
             let entity = format!("{root}/{kind}");
             let labels = drawn.iter().map(|e| e.label.clone());
-            if as_paths {
+            if *as_paths {
                 let strips = drawn.iter().map(|e| e.points.clone());
                 self.stream.send_columns(
                     entity.as_str(),
-                    [steps(&drawn)],
+                    [steps(drawn)],
                     LineStrips2D::new(strips).with_labels(labels).columns_of_unit_batches()?,
                 )?;
             } else {
                 let points = drawn.iter().map(|e| e.points[0]);
-                self.stream.send_columns(entity.as_str(), [steps(&drawn)], Points2D::new(points).with_labels(labels).columns_of_unit_batches()?)?;
+                self.stream.send_columns(entity.as_str(), [steps(drawn)], Points2D::new(points).with_labels(labels).columns_of_unit_batches()?)?;
             }
         }
         Ok(())
@@ -507,25 +506,20 @@ impl Recorder {
     /// tree and selection panels folded away so the views get the window, playback paused (a
     /// playing or following time cursor narrows every plot to a window around it).
     pub fn send_layout(&self, layout: Layout) -> anyhow::Result<()> {
+        let logged = self.documents.lock().unwrap_or_else(|p| p.into_inner()).clone();
         // The latest document first (an evaluation's report before the run's config).
-        let mut views: Vec<ContainerLike> = self
-            .documents
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .iter()
-            .rev()
-            .map(|e| TextDocumentView::new(e.as_str()).with_contents([format!("/{e}")]).into())
-            .collect();
+        let mut views: Vec<ContainerLike> =
+            logged.iter().rev().map(|e| TextDocumentView::new(e.as_str()).with_contents([format!("/{e}")]).into()).collect();
         views.push(TextDocumentView::new("readme").with_contents(["/readme"]).into());
         let documents: ContainerLike = Tabs::new(views).with_name("documents").into();
         let (root, timeline): (ContainerLike, &str) = match layout {
             Layout::Episodes(traces) => {
                 // Beside the maze, the report (the latest document): the per-episode summaries
                 // are on the episode timeline, which the step timeline's plots cannot show.
-                let report = self.documents.lock().unwrap_or_else(|p| p.into_inner()).last().cloned().unwrap_or_else(|| "readme".into());
+                let report = logged.last().map_or("readme", String::as_str);
                 let overview = Horizontal::new([
-                    maze_view("all episodes (green: reached the goal, red: failed)", ["/episodes/**"]),
-                    TextDocumentView::new(report.as_str()).with_contents([format!("/{report}")]).into(),
+                    maze_view("all episodes (green: reached the goal, red: failed)", "/episodes/**"),
+                    TextDocumentView::new(report).with_contents([format!("/{report}")]).into(),
                 ])
                 .with_column_shares([3.0, 1.0])
                 .with_name("overview");
@@ -537,7 +531,7 @@ impl Recorder {
                 (Tabs::new(tabs).into(), STEP_TIMELINE)
             }
             Layout::Dataset => (
-                Horizontal::new([maze_view("coverage (blue: rare, red: most visited) and trajectories", ["/dataset/**"]), documents])
+                Horizontal::new([maze_view("coverage (blue: rare, red: most visited) and trajectories", "/dataset/**"), documents])
                     .with_column_shares([3.0, 1.0])
                     .into(),
                 STEP_TIMELINE,
@@ -736,10 +730,10 @@ fn readme() -> String {
          Written by waymark {} with the rerun Rust SDK {rerun_version}. \
          Open it with the viewer of the same version: `pip install rerun-sdk=={rerun_version}`, \
          then `rerun <file>.rrd`.\n\n\
-         * `/env/spec`: the env spec (JSON) the run was made with\n\
          The viewer opens it laid out for its kind: the tabs at the top hold an overview, \
          one tab per episode (failed episodes first) and the documents; hover over a path \
          or a marker for its label.\n\n\
+         * `/env/spec`: the env spec (JSON) the run was made with\n\
          * `/maze/grid`, `/maze/start`, `/maze/goal`: the maze from above (metres, \
          x right, y down: row 0 of the maze file at the top)\n\
          * `/episodes/<index>/path`: the torso path (green: reached the goal, red: failed), \
@@ -754,10 +748,28 @@ fn readme() -> String {
     )
 }
 
-/// The maze from above with `contents` (entity queries) over it.
-fn maze_view<const N: usize>(name: &str, contents: [&str; N]) -> ContainerLike {
-    let queries = ["/maze/**", "/landmarks/**"].into_iter().chain(contents).map(String::from);
-    Spatial2DView::new(name).with_origin("/").with_contents(queries).into()
+/// One kind of agent event drawn on the maze: its kind, its events that have points, and
+/// whether they are drawn as paths (a plan through its landmarks) rather than points.
+type DrawnEvents<'a> = (&'static str, Vec<&'a AgentEvent>, bool);
+
+/// The kinds of `events` drawn on the maze (those with points), in name order.
+fn drawn_event_kinds(events: &[AgentEvent]) -> Vec<DrawnEvents<'_>> {
+    let mut kinds: Vec<&'static str> = events.iter().map(|e| e.kind).collect();
+    kinds.sort_unstable();
+    kinds.dedup();
+    kinds
+        .into_iter()
+        .filter_map(|kind| {
+            let drawn: Vec<&AgentEvent> = events.iter().filter(|e| e.kind == kind && !e.points.is_empty()).collect();
+            let as_paths = drawn.iter().any(|e| e.points.len() > 1);
+            (!drawn.is_empty()).then_some((kind, drawn, as_paths))
+        })
+        .collect()
+}
+
+/// The maze and the landmark map from above with `contents` (an entity query) over them.
+fn maze_view(name: impl Into<String>, contents: &str) -> ContainerLike {
+    Spatial2DView::new(name).with_origin("/").with_contents(["/maze/**", "/landmarks/**", contents]).into()
 }
 
 /// One episode's tab: its path over the maze beside its distance to the goal, its value (for
@@ -767,8 +779,7 @@ fn episode_tab(trace: &EpisodeTrace) -> ContainerLike {
     let name = if trace.success {
         format!("✓ {k}: task {}, {} steps", trace.task, trace.steps)
     } else {
-        let [x, y] = *trace.xy.last().expect("a trace starts with its reset position");
-        format!("✗ {k}: task {}, {:.1} m short", trace.task, (x - trace.goal_xy[0]).hypot(y - trace.goal_xy[1]))
+        format!("✗ {k}: task {}, {:.1} m short", trace.task, trace.final_distance())
     };
     let root = format!("/episodes/{k}");
     let mut side: Vec<ContainerLike> = vec![TimeSeriesView::new("distance to the goal (m)").with_contents([format!("{root}/goal_distance")]).into()];
@@ -778,12 +789,8 @@ fn episode_tab(trace: &EpisodeTrace) -> ContainerLike {
     if !trace.events.is_empty() {
         side.push(TextLogView::new("events").with_contents([format!("{root}/events")]).into());
     }
-    let path = Spatial2DView::new(format!("episode {k}")).with_origin("/").with_contents([
-        "/maze/**".to_string(),
-        "/landmarks/**".into(),
-        format!("{root}/**"),
-    ]);
-    Horizontal::new([path.into(), Vertical::new(side).into()]).with_column_shares([3.0, 2.0]).with_name(name).into()
+    let path = maze_view(format!("episode {k}"), &format!("{root}/**"));
+    Horizontal::new([path, Vertical::new(side).into()]).with_column_shares([3.0, 2.0]).with_name(name).into()
 }
 
 /// Where a training curve `<split>/<metric>` is plotted: its group (the network, for the
@@ -793,17 +800,20 @@ fn episode_tab(trace: &EpisodeTrace) -> ContainerLike {
 /// the group. A plot holds one quantity: the training and validation values of a metric, or
 /// the gradient norms of all the network's parts, never quantities of different scales.
 fn curve_place(curve: &str) -> (String, String) {
+    // `value.goal_rep/grad_norm` -> `value`.
+    let network = |metric: &'_ str| metric.split(['/', '.']).next().unwrap_or(metric).to_owned();
     let (split, metric) = curve.split_once('/').unwrap_or(("", curve));
     let (group, metric) = match (split, metric.split_once('/')) {
-        ("eval", _) => ("evaluation", metric),
-        ("train" | "val", None) => ("speed", metric),
-        ("train" | "val", Some(_)) => (metric.split(['/', '.']).next().unwrap_or(metric), metric),
+        ("eval", _) => ("evaluation".to_owned(), metric),
+        ("train" | "val", None) => ("speed".to_owned(), metric),
+        ("train" | "val", Some(_)) => (network(metric), metric),
         // `prepare/<stage>/<metric>`: grouped by the metric's network, else by the stage.
-        (_, Some((stage, metric))) => (if metric.contains('/') { metric.split(['/', '.']).next().unwrap_or(metric) } else { stage }, metric),
-        (_, None) => (split, metric),
+        (_, Some((stage, metric))) => (if metric.contains('/') { network(metric) } else { stage.to_owned() }, metric),
+        (_, None) => (split.to_owned(), metric),
     };
-    let plot = if metric.ends_with("grad_norm") { "gradient norm" } else { metric.strip_prefix(group).unwrap_or(metric).trim_start_matches('/') };
-    (group.to_string(), format!("{group}: {}", plot.replace('_', " ")))
+    let plot = if metric.ends_with("grad_norm") { "gradient norm" } else { metric.strip_prefix(&group).unwrap_or(metric).trim_start_matches('/') };
+    let plot = format!("{group}: {}", plot.replace('_', " "));
+    (group, plot)
 }
 
 /// The outline of one cell.

@@ -601,13 +601,7 @@ fn bench_prepare_writes_a_job_array_that_runs_and_status_counts_its_cells() {
     let datasets = tmp.0.join("datasets/pointmaze-medium-navigate-v0");
     assert_eq!(std::fs::read_dir(&datasets).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().ends_with("-val.npz")).count(), 1);
     // Array task 0 of 4, as Slurm starts it: the script runs shard 0/4 into the out dir.
-    let task = Command::new("bash")
-        .arg(out.join("bench.sbatch"))
-        .env("WAYMARK_DATA", &tmp.0)
-        .envs([("SLURM_ARRAY_TASK_ID", "0"), ("SLURM_ARRAY_TASK_MIN", "0"), ("SLURM_ARRAY_TASK_COUNT", "4")])
-        .output()
-        .unwrap();
-    assert!(task.status.success(), "{}", String::from_utf8_lossy(&task.stderr));
+    run_array_task(&out.join("bench.sbatch"), &tmp.0, 0, 4);
     // Another run trained but not yet evaluated counts as started, with its checkpoint.
     let run = out.join("runs/gcivl__pointmaze-medium-navigate-v0__seed1");
     json(&waymark(
@@ -699,13 +693,20 @@ fn bench_set_changes_every_agent_and_a_list_sweeps_in_columns_of_its_own() {
     assert!(String::from_utf8_lossy(&prepared.stdout).contains("2 runs of 2 cells"), "{}", stderr(&prepared));
     assert!(std::fs::read_to_string(array.join("bench.sbatch")).unwrap().contains("--set optimizer.lr=0.001,0.0001"));
     // Array task 1 of 2, as Slurm starts it, trains the second column.
-    let task = Command::new("bash")
-        .arg(array.join("bench.sbatch"))
-        .env("WAYMARK_DATA", &tmp.0)
-        .envs([("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_MIN", "0"), ("SLURM_ARRAY_TASK_COUNT", "2")])
-        .output()
-        .unwrap();
-    assert!(task.status.success(), "{}", String::from_utf8_lossy(&task.stderr));
+    run_array_task(&array.join("bench.sbatch"), &tmp.0, 1, 2);
     let cells: Vec<String> = std::fs::read_dir(array.join("cells")).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     assert_eq!(cells, ["gcbc%5Boptimizer.lr%3D0.0001%5D__pointmaze-medium-navigate-v0__seed0.json"]);
+}
+
+/// Runs task `task` of a `count`-task job array's script as Slurm starts it (the array's
+/// environment variables set, data cache in `data_dir`) and checks that it succeeded.
+fn run_array_task(script: &Path, data_dir: &Path, task: usize, count: usize) {
+    let (task, count) = (task.to_string(), count.to_string());
+    let out = Command::new("bash")
+        .arg(script)
+        .env("WAYMARK_DATA", data_dir)
+        .envs([("SLURM_ARRAY_TASK_ID", task.as_str()), ("SLURM_ARRAY_TASK_MIN", "0"), ("SLURM_ARRAY_TASK_COUNT", count.as_str())])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
