@@ -29,8 +29,9 @@ echo "viewer-test: wrote 4 recordings in $(( $(date +%s) - start )) s" >&2
 # The window is drawn at twice its size (2800 x 1720 pixels); the screen is taller than twice
 # that so the pointer, at the screen's centre, is below the window and hovers over nothing.
 # The 0.36.3 viewer panics on its way out after saving the screenshot under Xvfb ("Failed to
-# take store hub from the Viewer"), so the exit status says nothing: the saved file does. No
-# persisted viewer state: a restored window size shows an error toast over the first frames.
+# take store hub from the Viewer"), so the exit status says nothing: the saved file does.
+# `--persist-state false` keeps the viewer's state out of ~/.local/share/rerun (a restored
+# window size also adds an error toast over the first frames).
 for kind in rollout eval dataset train; do
     RERUN_ANALYTICS=0 timeout 300 xvfb-run -a -s "-screen 0 3000x3600x24" \
         "$venv/bin/rerun" "$work/$kind.rrd" --persist-state false --renderer vulkan --window-size 1400x860 --screenshot-to "$shots/$kind.png" \

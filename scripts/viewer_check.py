@@ -41,34 +41,34 @@ def curve_columns(image):
     return float(colourful.any(axis=0).mean())
 
 
-MAZE = [("maze floor", FLOOR, 0.05), ("walls", WALL, 0.05), ("start cell", START, 5e-4), ("goal cell", GOAL, 5e-4)]
+def colour(rgb):
+    """The check of a colour: the share of the image's pixels drawn in it."""
+    return lambda image: share(image, rgb)
+
+
+# Per screenshot: (what it must show, how much of it the image holds, the least share).
+MAZE = [
+    ("maze floor", colour(FLOOR), 0.05),
+    ("walls", colour(WALL), 0.05),
+    ("start cell", colour(START), 5e-4),
+    ("goal cell", colour(GOAL), 5e-4),
+]
 CHECKS = {
-    "rollout": MAZE + [("the oracle's paths, all successes (green)", SUCCESS, 1e-3)],
-    "eval": MAZE,
-    "dataset": [("walls", WALL, 0.05), ("trajectories", TORSO, 2e-3)],
-    "train": [],
+    "rollout": MAZE + [("the oracle's paths, all successes (green)", colour(SUCCESS), 1e-3)],
+    "eval": MAZE + [("episode paths (green or red)", lambda image: share(image, SUCCESS) + share(image, FAILURE), 2e-4)],
+    "dataset": [("walls", colour(WALL), 0.05), ("trajectories", colour(TORSO), 2e-3), ("coverage heat map", coverage_share, 0.05)],
+    "train": [("columns crossed by curves", curve_columns, 0.4)],
 }
 
 
 def main(shots):
     failures = []
     for kind, checks in CHECKS.items():
-        path = Path(shots) / f"{kind}.png"
-        image = np.asarray(Image.open(path).convert("RGB")).astype(int)
-        found = {name: share(image, colour) for name, colour, _ in checks}
-        wanted = {name: least for name, _, least in checks}
-        if kind == "eval":
-            found["episode paths (green or red)"] = share(image, SUCCESS) + share(image, FAILURE)
-            wanted["episode paths (green or red)"] = 2e-4
-        if kind == "dataset":
-            found["coverage heat map"] = coverage_share(image)
-            wanted["coverage heat map"] = 0.05
-        if kind == "train":
-            found["columns crossed by curves"] = curve_columns(image)
-            wanted["columns crossed by curves"] = 0.4
-        for name, value in found.items():
-            ok = value >= wanted[name]
-            print(f"viewer-check: {kind}.png {name}: {value:.4f} (at least {wanted[name]}) {'ok' if ok else 'MISSING'}")
+        image = np.asarray(Image.open(Path(shots) / f"{kind}.png").convert("RGB")).astype(int)
+        for name, measure, least in checks:
+            value = measure(image)
+            ok = value >= least
+            print(f"viewer-check: {kind}.png {name}: {value:.4f} (at least {least}) {'ok' if ok else 'MISSING'}")
             if not ok:
                 failures.append(f"{kind}: {name}")
     if failures:
