@@ -1,14 +1,14 @@
 """Issue 18's step-level check: OGBench's own agent and waymark's from the same initial parameters on
 the same batches, update by update (`scripts/lockstep.sh` runs the three steps).
 
-  lockstep.py prepare --agent hiql --dataset X.npz --steps N --seed S --out DIR [--batch 256] [--hidden 256,256]
+  lockstep.py prepare --agent hiql|gcivl|gcbc --dataset X.npz --steps N --seed S --out DIR [--batch 256] [--hidden 256,256]
                       [--batches FILE]
       OGBench's agent is created as `reference.py train` creates it; N batches are drawn by its own
       sampler (or read from FILE, e.g. waymark's sampler's, `lockstep sample`); writes DIR/batches.npz
       (each field stacked, N * batch rows), DIR/init.safetensors (its initial parameters under
       waymark's checkpoint names, Adam's moments zero), and DIR/ogbench.jsonl (the metrics of each of
       its N updates on those batches).
-  lockstep.py compare DIR
+  lockstep.py compare DIR [--agent hiql]
       prints the two runs' metrics side by side (DIR/waymark.jsonl is the waymark example's).
   lockstep.py stats A.npz B.npz
       the two batch files' goal statistics side by side, each with its standard error.
@@ -22,21 +22,29 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 REFERENCE = os.path.join(HERE, "..", "..", "shared", "tools", "ogbench-reference")
 
-# Where each waymark network's flat parameter vector comes from in OGBench's parameter tree:
-# (waymark name, OGBench module, ensemble member or None, the module's Dense/LayerNorm layers in
-# waymark's order: hidden layers (kernel, bias, LayerNorm scale, bias), then the output layer).
-HIQL_NETWORKS = [
-    ("value.goal_rep", ("modules_goal_rep", "layers_0"), None, "layer_norm_mlp"),
+# Where each waymark network's flat parameter vector comes from in OGBench's parameter tree, per
+# agent: (waymark name, OGBench module path, ensemble member or None, layout: a LayerNorm MLP's
+# Dense/LayerNorm layers, or a GCActor's actor_net then mean_net), and which of them Adam updates.
+VALUES = [
     ("value.0", ("modules_value", "value_net"), 0, "layer_norm_mlp"),
     ("value.1", ("modules_value", "value_net"), 1, "layer_norm_mlp"),
     ("value_target.0", ("modules_target_value", "value_net"), 0, "layer_norm_mlp"),
     ("value_target.1", ("modules_target_value", "value_net"), 1, "layer_norm_mlp"),
-    ("low_actor.mean", ("modules_low_actor",), None, "actor"),
-    ("high_actor.mean", ("modules_high_actor",), None, "actor"),
 ]
-OPTIMISED = ["value.goal_rep", "value.0", "value.1", "low_actor.mean", "high_actor.mean"]
-BATCH_FIELDS = ["observations", "next_observations", "actions", "value_goals", "actor_goals", "rewards", "masks",
-                "low_actor_goals", "high_actor_goals", "high_actor_targets"]
+NETWORKS = {
+    "hiql": [("value.goal_rep", ("modules_goal_rep", "layers_0"), None, "layer_norm_mlp"), *VALUES,
+             ("low_actor.mean", ("modules_low_actor",), None, "actor"),
+             ("high_actor.mean", ("modules_high_actor",), None, "actor")],
+    "gcivl": [*VALUES, ("actor.mean", ("modules_actor",), None, "actor")],
+    "gcbc": [("actor.mean", ("modules_actor",), None, "actor")],
+}
+OPTIMISED = {
+    "hiql": ["value.goal_rep", "value.0", "value.1", "low_actor.mean", "high_actor.mean"],
+    "gcivl": ["value.0", "value.1", "actor.mean"],
+    "gcbc": ["actor.mean"],
+}
+BATCH_FIELDS = ["observations", "next_observations", "actions", "value_goals", "actor_goals", "rewards", "masks"]
+HIERARCHY_FIELDS = ["low_actor_goals", "high_actor_goals", "high_actor_targets"]
 
 
 def flat_network(module, member, kind):
@@ -77,8 +85,9 @@ def prepare(a):
     import reference
     from agents import agents
 
-    if a.agent != "hiql":
-        sys.exit("lockstep.py knows the parameter layout of hiql only")
+    if a.agent not in NETWORKS:
+        sys.exit(f"lockstep.py knows the parameter layouts of {', '.join(NETWORKS)}, not {a.agent}")
+    fields = BATCH_FIELDS + (HIERARCHY_FIELDS if a.agent == "hiql" else [])
     hidden = tuple(int(x) for x in a.hidden.split(","))
     config = reference.make_config(a.agent, [], a.batch, hidden)
     train, _ = reference.load(a.dataset, config)
@@ -89,31 +98,32 @@ def prepare(a):
 
     params = jax.device_get(agent.network.params)
     tensors = []
-    for name, path, member, kind in HIQL_NETWORKS:
+    for name, path, member, kind in NETWORKS[a.agent]:
         module = params
         for key in path:
             module = module[key]
         tensors.append((name, flat_network(module, member, kind)))
     sizes = dict((n, t.size) for n, t in tensors)
     tensors.append(("adam.step", np.zeros(2, np.float32)))
-    for name in OPTIMISED:
+    for name in OPTIMISED[a.agent]:
         tensors += [(f"adam.{name}.m", np.zeros(sizes[name], np.float32)), (f"adam.{name}.v", np.zeros(sizes[name], np.float32))]
     write_safetensors(os.path.join(a.out, "init.safetensors"), tensors, {"step": "0", "agent": a.agent})
 
     size = config["batch_size"]
     if a.batches:
         given = np.load(a.batches)
-        fields = {k: given[k] for k in BATCH_FIELDS}
-        if len(fields["observations"]) < a.steps * size:
-            sys.exit(f"{a.batches} holds {len(fields['observations']) // size} batches of {size}, not {a.steps}")
+        arrays = {k: given[k] for k in fields}
+        if len(arrays["observations"]) < a.steps * size:
+            sys.exit(f"{a.batches} holds {len(arrays['observations']) // size} batches of {size}, not {a.steps}")
         batches = [{k: v[i * size:(i + 1) * size].squeeze() if v.shape[1] == 1 else v[i * size:(i + 1) * size]
-                    for k, v in fields.items()} for i in range(a.steps)]
+                    for k, v in arrays.items()} for i in range(a.steps)]
     else:
         batches = [train.sample(size) for _ in range(a.steps)]
         for b in batches:
-            b.setdefault("actor_goals", b["high_actor_goals"])  # HGCDataset has none; HIQL reads none
+            if "actor_goals" not in b:  # HGCDataset has none; HIQL reads none
+                b["actor_goals"] = b["high_actor_goals"]
     np.savez(os.path.join(a.out, "batches.npz"),
-             **{k: np.concatenate([np.asarray(b[k], np.float32).reshape(len(b[k]), -1) for b in batches]) for k in BATCH_FIELDS})
+             **{k: np.concatenate([np.asarray(b[k], np.float32).reshape(len(b[k]), -1) for b in batches]) for k in fields})
 
     with open(os.path.join(a.out, "ogbench.jsonl"), "w") as log:
         for step, batch in enumerate(batches, 1):
@@ -122,34 +132,37 @@ def prepare(a):
     print(f"wrote {a.out}: {a.steps} batches of {config['batch_size']}, the initial parameters, OGBench's metrics")
 
 
-# The same quantity under each implementation's metric name.
-PAIRS = [
-    ("value loss", "value/value_loss", "value/loss"),
-    ("mean V(s, g)", "value/v_mean", "value/mean"),
-    ("low actor loss", "low_actor/actor_loss", "low_actor/loss"),
-    ("low actor advantage", "low_actor/adv", "low_actor/advantage"),
-    ("high actor loss", "high_actor/actor_loss", "high_actor/loss"),
-    ("high actor advantage", "high_actor/adv", "high_actor/advantage"),
-]
+# The same quantity under each implementation's metric name, per agent.
+VALUE_PAIRS = [("value loss", "value/value_loss", "value/loss"), ("mean V(s, g)", "value/v_mean", "value/mean")]
+PAIRS = {
+    "hiql": [*VALUE_PAIRS,
+             ("low actor loss", "low_actor/actor_loss", "low_actor/loss"),
+             ("low actor advantage", "low_actor/adv", "low_actor/advantage"),
+             ("high actor loss", "high_actor/actor_loss", "high_actor/loss"),
+             ("high actor advantage", "high_actor/adv", "high_actor/advantage")],
+    "gcivl": [*VALUE_PAIRS, ("actor loss", "actor/actor_loss", "actor/loss"), ("actor advantage", "actor/adv", "actor/advantage")],
+    "gcbc": [("actor loss", "actor/actor_loss", "actor/loss")],
+}
 
 
 def compare(a):
+    pairs = PAIRS[a.agent]
     rows = {}
     for impl in ("ogbench", "waymark"):
         with open(os.path.join(a.dir, f"{impl}.jsonl")) as f:
             rows[impl] = [json.loads(line) for line in f]
     steps = min(len(rows["ogbench"]), len(rows["waymark"]))
     marks = sorted({s for s in (1, 2, 10, 100, 1000, 2000, 5000, 10000, steps) if s <= steps})
-    missing = [w for _, o, w in PAIRS if w not in rows["waymark"][0]] + [o for _, o, w in PAIRS if o not in rows["ogbench"][0]]
+    missing = [w for _, o, w in pairs if w not in rows["waymark"][0]] + [o for _, o, w in pairs if o not in rows["ogbench"][0]]
     if missing:
         sys.exit(f"metrics missing: {missing}; waymark has {sorted(rows['waymark'][0])}")
-    print("| step | " + " | ".join(f"{label} (OGBench / waymark)" for label, _, _ in PAIRS) + " |")
-    print("|---" * (len(PAIRS) + 1) + "|")
+    print("| step | " + " | ".join(f"{label} (OGBench / waymark)" for label, _, _ in pairs) + " |")
+    print("|---" * (len(pairs) + 1) + "|")
     for s in marks:
         o, w = rows["ogbench"][s - 1], rows["waymark"][s - 1]
-        print(f"| {s} | " + " | ".join(f"{o[ok]:.5g} / {w[wk]:.5g}" for _, ok, wk in PAIRS) + " |")
+        print(f"| {s} | " + " | ".join(f"{o[ok]:.5g} / {w[wk]:.5g}" for _, ok, wk in pairs) + " |")
     print()
-    for label, ok, wk in PAIRS:
+    for label, ok, wk in pairs:
         o = np.array([r[ok] for r in rows["ogbench"][:steps]])
         w = np.array([r[wk] for r in rows["waymark"][:steps]])
         rel = np.abs(w - o) / np.maximum(np.abs(o), 1e-12)
@@ -164,13 +177,14 @@ def stats(a):
         b = np.load(path)
         xy = lambda k: b[k][:, :2]
         obs = xy("observations")
+        distance = lambda k: np.linalg.norm(xy(k) - obs, axis=1)
+        # A hierarchical batch's `actor_goals` are a stand-in (OGBench's HGCDataset draws none).
+        goals = HIERARCHY_FIELDS if "high_actor_goals" in b.files else ["actor_goals"]
         return {
             "value goal reached (reward 0)": (b["rewards"].ravel() == 0),
-            "value goal distance (m)": np.linalg.norm(xy("value_goals") - obs, axis=1),
-            "low actor goal distance (m)": np.linalg.norm(xy("low_actor_goals") - obs, axis=1),
-            "high actor goal distance (m)": np.linalg.norm(xy("high_actor_goals") - obs, axis=1),
-            "high actor target distance (m)": np.linalg.norm(xy("high_actor_targets") - obs, axis=1),
-            "next-state step (m)": np.linalg.norm(xy("next_observations") - obs, axis=1),
+            "value goal distance (m)": distance("value_goals"),
+            **{f"{k.replace('_', ' ')[:-1]} distance (m)": distance(k) for k in goals},
+            "next-state step (m)": distance("next_observations"),
         }
     first, second = measures(a.files[0]), measures(a.files[1])
     print(f"| measure | {a.files[0]} | {a.files[1]} |\n|---|---|---|")
@@ -183,7 +197,7 @@ def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
     pp = sub.add_parser("prepare")
-    pp.add_argument("--agent", default="hiql")
+    pp.add_argument("--agent", default="hiql", choices=sorted(NETWORKS))
     pp.add_argument("--dataset", required=True)
     pp.add_argument("--steps", type=int, default=2000)
     pp.add_argument("--seed", type=int, default=0)
@@ -193,6 +207,7 @@ def main():
     pp.add_argument("--batches")
     pc = sub.add_parser("compare")
     pc.add_argument("dir")
+    pc.add_argument("--agent", default="hiql", choices=sorted(PAIRS))
     ps = sub.add_parser("stats")
     ps.add_argument("files", nargs=2)
     a = p.parse_args()
