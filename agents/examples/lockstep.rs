@@ -38,28 +38,37 @@ fn read_fields(path: &str) -> Result<Fields, String> {
         .collect()
 }
 
+/// The batch fields the `.npz` files hold, by name; the last three only for hierarchical agents.
+fn batch_fields(b: &mut GoalBatch) -> [(&'static str, &mut Vec<f32>); 10] {
+    [
+        ("observations", &mut b.observations),
+        ("next_observations", &mut b.next_observations),
+        ("actions", &mut b.actions),
+        ("value_goals", &mut b.value_goals),
+        ("actor_goals", &mut b.actor_goals),
+        ("rewards", &mut b.rewards),
+        ("masks", &mut b.masks),
+        ("low_actor_goals", &mut b.low_actor_goals),
+        ("high_actor_goals", &mut b.high_actor_goals),
+        ("high_actor_targets", &mut b.high_actor_targets),
+    ]
+}
+const REQUIRED_FIELDS: usize = 7;
+
 /// Update `step`'s batch of `size` rows.
 fn batch(fields: &Fields, step: usize, size: usize) -> Result<GoalBatch, String> {
-    let take = |name: &str| -> Result<Vec<f32>, String> {
-        let (values, width) = fields.get(name).ok_or_else(|| format!("the batches file has no array {name}"))?;
+    let mut batch = GoalBatch { size, ..GoalBatch::default() };
+    for (i, (name, slot)) in batch_fields(&mut batch).into_iter().enumerate() {
+        let Some((values, width)) = fields.get(name) else {
+            if i < REQUIRED_FIELDS {
+                return Err(format!("the batches file has no array {name}"));
+            }
+            continue;
+        };
         let span = step * size * width..(step + 1) * size * width;
-        values.get(span).map(<[f32]>::to_vec).ok_or_else(|| format!("array {name} ends before update {}", step + 1))
-    };
-    let optional = |name: &str| if fields.contains_key(name) { take(name) } else { Ok(Vec::new()) };
-    Ok(GoalBatch {
-        size,
-        observations: take("observations")?,
-        next_observations: take("next_observations")?,
-        actions: take("actions")?,
-        value_goals: take("value_goals")?,
-        actor_goals: take("actor_goals")?,
-        rewards: take("rewards")?,
-        masks: take("masks")?,
-        low_actor_goals: optional("low_actor_goals")?,
-        high_actor_goals: optional("high_actor_goals")?,
-        high_actor_targets: optional("high_actor_targets")?,
-        ..GoalBatch::default()
-    })
+        *slot = values.get(span).ok_or_else(|| format!("array {name} ends before update {}", step + 1))?.to_vec();
+    }
+    Ok(batch)
 }
 
 /// The named agent's config with `settings` and the preset's sizes.
@@ -102,33 +111,22 @@ fn sample(agent: &str, preset: &str, dataset: &str, steps: &str, seed: &str, out
     let data = waymark_datasets::read_dataset(dataset.as_ref()).map_err(|e| e.to_string())?;
     let sampler = GoalSampler::new(&data, config.sampler())?;
     let mut rng = rng_from_seed(seed);
-    let mut stacked: Vec<(&str, Vec<f32>, usize)> = Vec::new();
+    let mut stacked: Vec<(&str, Vec<f32>)> = Vec::new();
     let mut batch = GoalBatch::default();
     for _ in 0..steps {
         sampler.sample(preset.batch_size, &mut rng, &mut batch);
-        let fields = [
-            ("observations", &batch.observations),
-            ("next_observations", &batch.next_observations),
-            ("actions", &batch.actions),
-            ("value_goals", &batch.value_goals),
-            ("actor_goals", &batch.actor_goals),
-            ("rewards", &batch.rewards),
-            ("masks", &batch.masks),
-            ("low_actor_goals", &batch.low_actor_goals),
-            ("high_actor_goals", &batch.high_actor_goals),
-            ("high_actor_targets", &batch.high_actor_targets),
-        ];
+        let drawn = batch_fields(&mut batch).into_iter().filter(|(_, v)| !v.is_empty());
         if stacked.is_empty() {
-            stacked = fields.iter().filter(|(_, v)| !v.is_empty()).map(|(n, v)| (*n, Vec::new(), v.len() / batch.size)).collect();
-        }
-        for ((_, all, _), (_, values)) in stacked.iter_mut().zip(fields.iter().filter(|(_, v)| !v.is_empty())) {
-            all.extend_from_slice(values);
+            stacked = drawn.map(|(name, v)| (name, v.clone())).collect();
+        } else {
+            stacked.iter_mut().zip(drawn).for_each(|((_, all), (_, v))| all.extend_from_slice(v));
         }
     }
+    let rows = steps * preset.batch_size;
     let tensors = stacked
         .into_iter()
-        .map(|(name, values, width)| {
-            let rows = values.len() / width;
+        .map(|(name, values)| {
+            let width = values.len() / rows.max(1);
             Tensor::from_vec(values, (rows, width), &candle_core::Device::Cpu).map(|t| (name, t))
         })
         .collect::<Result<Vec<_>, _>>()
