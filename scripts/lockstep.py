@@ -1,7 +1,7 @@
 """Issue 18's step-level check: OGBench's own agent and waymark's from the same initial parameters on
 the same batches, update by update (`scripts/lockstep.sh` runs the three steps).
 
-  lockstep.py prepare --agent hiql|gcivl|gcbc --dataset X.npz --steps N --seed S --out DIR [--batch 256] [--hidden 256,256]
+  lockstep.py prepare --agent hiql|gcivl|gcbc|crl --dataset X.npz --steps N --seed S --out DIR [--batch 256] [--hidden 256,256]
                       [--batches FILE]
       OGBench's agent is created as `reference.py train` creates it; N batches are drawn by its own
       sampler (or read from FILE, e.g. waymark's sampler's, `lockstep sample`); writes DIR/batches.npz
@@ -37,11 +37,14 @@ NETWORKS = {
              ("high_actor.mean", ("modules_high_actor",), None, "actor")],
     "gcivl": [*VALUES, ("actor.mean", ("modules_actor",), None, "actor")],
     "gcbc": [("actor.mean", ("modules_actor",), None, "actor")],
+    "crl": [(f"critic.{part}.{i}", ("modules_critic", part), i, "layer_norm_mlp") for part in ("phi", "psi") for i in (0, 1)]
+           + [("actor.mean", ("modules_actor",), None, "actor")],
 }
 OPTIMISED = {
     "hiql": ["value.goal_rep", "value.0", "value.1", "low_actor.mean", "high_actor.mean"],
     "gcivl": ["value.0", "value.1", "actor.mean"],
     "gcbc": ["actor.mean"],
+    "crl": ["critic.phi.0", "critic.phi.1", "critic.psi.0", "critic.psi.1", "actor.mean"],
 }
 BATCH_FIELDS = ["observations", "next_observations", "actions", "value_goals", "actor_goals", "rewards", "masks"]
 HIERARCHY_FIELDS = ["low_actor_goals", "high_actor_goals", "high_actor_targets"]
@@ -142,6 +145,12 @@ PAIRS = {
              ("high actor advantage", "high_actor/adv", "high_actor/advantage")],
     "gcivl": [*VALUE_PAIRS, ("actor loss", "actor/actor_loss", "actor/loss"), ("actor advantage", "actor/adv", "actor/advantage")],
     "gcbc": [("actor loss", "actor/actor_loss", "actor/loss")],
+    "crl": [("critic loss", "critic/contrastive_loss", "critic/loss"),
+            ("logits of positives", "critic/logits_pos", "critic/logits_pos"),
+            ("logits of negatives", "critic/logits_neg", "critic/logits_neg"),
+            ("categorical accuracy", "critic/categorical_accuracy", "critic/categorical_accuracy"),
+            ("actor loss", "actor/actor_loss", "actor/loss"),
+            ("Q of the policy's action", "actor/q_mean", "actor/q_pi")],
 }
 
 
@@ -181,7 +190,7 @@ def stats(a):
         # A hierarchical batch's `actor_goals` are a stand-in (OGBench's HGCDataset draws none).
         goals = HIERARCHY_FIELDS if "high_actor_goals" in b.files else ["actor_goals"]
         return {
-            "value goal reached (reward 0)": (b["rewards"].ravel() == 0),
+            "value goal reached (mask 0)": (b["masks"].ravel() == 0),
             "value goal distance (m)": distance("value_goals"),
             **{f"{k.replace('_', ' ')[:-1]} distance (m)": distance(k) for k in goals},
             "next-state step (m)": distance("next_observations"),

@@ -6,6 +6,7 @@
 //! - [`gcbc`]: goal-conditioned behaviour cloning,
 //! - [`gcivl`]: action-free GC-IQL (the HIQL paper's and QPHIL's "GC-IQL"; OGBench's GCIVL),
 //! - [`gciql`]: OGBench's Q-based GCIQL,
+//! - [`crl`]: OGBench's contrastive RL,
 //! - [`hiql`]: HIQL with and without its goal representation, and HGCBC,
 //! - [`qphil`]: QPHIL's tokenizer, token sequences, planner and policies.
 //!
@@ -13,12 +14,14 @@
 //! its name with `typetag` and `inventory::submit!`, and add the module here; the tests in
 //! `tests/agents.rs` iterate the registered configs, so they cover it without an edit.
 
+pub mod crl;
 pub mod gcbc;
 pub mod gciql;
 pub mod gcivl;
 pub mod hiql;
 pub mod qphil;
 
+pub use crl::CrlConfig;
 pub use gcbc::GcbcConfig;
 pub use gciql::GciqlConfig;
 pub use gcivl::GcivlConfig;

@@ -14,7 +14,8 @@ use waymark_learn::agent::{config_from_json, default_config, named_configs};
 use waymark_learn::{Agent, AgentContext, GoalBatch, GoalSampler, Rows};
 
 /// Names the registry must hold (the committed results use them).
-const KNOWN: [&str; 13] = [
+const KNOWN: [&str; 14] = [
+    "crl",
     "gcbc",
     "gcbc-paper",
     "gcbc-xy",
@@ -125,8 +126,13 @@ fn every_agent_trains_and_its_state_round_trips() {
         // OGBench's beta = 10; the DDPG+BC actor loss is normalised by |Q| and need not fall
         // either). Plain BC's loss is that log-likelihood; with the std fixed at 1 (OGBench's
         // `gcbc`) it cannot go below 0.5 ln(2 pi) = 0.92 per action dimension, so its excess over
-        // that floor must shrink.
+        // that floor must shrink. CRL's actor is led by its Q term (BC weight 0.1), so its
+        // likelihood need not rise here; its contrastive critic must rank each row's own goal
+        // above the others' (positive logits above negative ones).
         let json = serde_json::to_value(&config).unwrap();
+        if json["type"] == "crl" {
+            assert!(last["critic/logits_pos"] > last["critic/logits_neg"], "{name}: {last:?}");
+        }
         let fixed_std_bc = json["type"] == "gcbc" && json["actor"]["learned_log_std"] == false;
         for (key, before) in &first {
             let after = last[key];
@@ -141,6 +147,7 @@ fn every_agent_trains_and_its_state_round_trips() {
                 "actor/loss" if json["type"] == "gcbc" => {
                     assert!(after < before - 0.2, "{name} {key}: {before} -> {after}")
                 }
+                "actor/log_prob" if json["type"] == "crl" => {}
                 "actor/bc_log_prob" | "low_actor/bc_log_prob" | "high_actor/bc_log_prob" | "actor/log_prob" => {
                     assert!(after > before + 0.02, "{name} {key}: {before} -> {after}")
                 }
@@ -223,6 +230,7 @@ fn a_preset_sets_every_network_of_an_agent() {
         ("gcbc", &["/actor/hidden"][..], &[][..]),
         ("gcivl", &["/actor/hidden"], &["/value/hidden"]),
         ("gciql", &["/actor/hidden"], &["/value_hidden", "/critic_hidden"]),
+        ("crl", &["/actor/hidden"], &["/critic_hidden"]),
         ("hiql", &["/low_actor/hidden", "/high_actor/hidden"], &["/value/hidden", "/value/goal_rep/hidden"]),
     ] {
         let mut config = default_config(name).unwrap();
@@ -298,6 +306,12 @@ fn named_configs_carry_their_sources_settings() {
     assert_eq!(actor(&get("gcbc"), "actor"), ogbench_actor);
     assert_eq!(actor(&get("gcbc-paper"), "actor"), paper_actor);
     assert_eq!(actor(&get("gciql"), "actor"), ogbench_actor);
+    // OGBench's crl config and antmaze-navigate command: BC weight 0.1, value goals all from the
+    // trajectory at a geometric offset, latent 512.
+    let crl = get("crl");
+    assert_eq!(actor(&crl, "actor"), ogbench_actor);
+    assert_eq!((crl["alpha"].as_f64(), crl["latent_dim"].as_u64()), (Some(0.1), Some(512)));
+    assert_eq!((crl["sampler"]["value_p_trajgoal"].as_f64(), crl["sampler"]["value_geom_sample"].as_bool()), (Some(1.0), Some(true)));
     // HGCBC is the HIQL repository's command: its actors and no weighting.
     let hgcbc = get("hgcbc");
     assert_eq!((actor(&hgcbc, "low_actor"), hgcbc["low_temperature"].as_f64()), (paper_actor, Some(0.0)));
