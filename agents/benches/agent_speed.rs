@@ -2,7 +2,9 @@
 //! sizes, on synthetic AntMaze-shaped data (29-dim observations and goals, 8-dim actions).
 //!
 //! `cargo bench -p waymark-agents --bench agent_speed -- [--agents gcbc,hiql] [--presets smoke,quick,paper]
-//! [--steps 50] [--threads 2]`; every registered agent by default.
+//! [--steps 50] [--threads 2]`; every registered agent by default. `--threads` sizes rayon's pool
+//! (waymark's fused kernels); candle's own ops (CRL's and the transformer's matmuls) size their
+//! pool from `RAYON_NUM_THREADS` or `CANDLE_NUM_THREADS` in the environment, so set that too.
 
 use std::time::Instant;
 
