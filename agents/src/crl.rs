@@ -14,9 +14,8 @@ use std::collections::HashMap;
 use candle_core::{DType, Device, Tensor, Var};
 use serde::{Deserialize, Serialize};
 use waymark_base::rng::{WaymarkRng, rng_from_seed};
-use waymark_learn::agent::{BatchTensors, NamedConfig, concat_rows, gradient_step, group_tensors, load_groups, scalar_mean};
+use waymark_learn::agent::{BatchTensors, NamedConfig, concat_rows, ddpg_bc_actor_loss, gradient_step, group_tensors, load_groups, scalar_mean};
 use waymark_learn::nn::goal_value::{mean_of, min_of};
-use waymark_learn::nn::losses::ddpg_bc_loss;
 use waymark_learn::nn::{Activation, Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, Mlp, MlpSpec};
 use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset, Rows};
 
@@ -191,30 +190,21 @@ impl Crl {
         Ok((loss, metrics))
     }
 
-    /// DDPG+BC: the critic scores the policy's mean action (gradient into the actor only).
+    /// DDPG+BC on `min_i Q_i(s, pi(s, g), g)` (gradient into the actor only).
     fn actor_loss(&self, t: &BatchTensors) -> Result<(Tensor, Metrics), AgentError> {
-        let mean = self.actor.mean(&Tensor::cat(&[&t.observations, &t.actor_goals], 1)?)?;
-        let policy_action = mean.clamp(-1f32, 1f32)?;
-        let state_action = Tensor::cat(&[&t.observations, &policy_action], 1)?;
-        let q = self
-            .critic
-            .phi
-            .iter()
-            .zip(&self.critic.psi)
-            .map(|(phi, psi)| {
-                let d = self.config.latent_dim as f64;
-                Ok(((phi.forward_frozen(&state_action)? * psi.forward_detached(&t.actor_goals)?)?.sum(1)? / d.sqrt())?)
-            })
-            .collect::<Result<Vec<_>, AgentError>>()?;
-        let q_pi = min_of(&q)?;
-        let log_prob = self.actor.log_prob_at(&mean, &t.actions)?;
-        let loss = ddpg_bc_loss(&q_pi, &log_prob, self.config.alpha)?;
-        let metrics = vec![
-            ("actor/loss".to_string(), scalar_mean(&loss)?),
-            ("actor/q_pi".to_string(), scalar_mean(&q_pi)?),
-            ("actor/log_prob".to_string(), scalar_mean(&log_prob)?),
-        ];
-        Ok((loss, metrics))
+        let actor_input = Tensor::cat(&[&t.observations, &t.actor_goals], 1)?;
+        let d = self.config.latent_dim as f64;
+        ddpg_bc_actor_loss(&self.actor, &actor_input, &t.actions, self.config.alpha, |action| {
+            let state_action = Tensor::cat(&[&t.observations, action], 1)?;
+            let q = self
+                .critic
+                .phi
+                .iter()
+                .zip(&self.critic.psi)
+                .map(|(phi, psi)| Ok(((phi.forward_frozen(&state_action)? * psi.forward_detached(&t.actor_goals)?)?.sum(1)? / d.sqrt())?))
+                .collect::<Result<Vec<_>, AgentError>>()?;
+            Ok(min_of(&q)?)
+        })
     }
 
     /// Both losses summed, and their metrics.

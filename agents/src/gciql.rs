@@ -11,9 +11,9 @@ use std::collections::HashMap;
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
 use waymark_base::rng::{WaymarkRng, rng_from_seed};
-use waymark_learn::agent::{BatchTensors, NamedConfig, concat_rows, gradient_step, group_tensors, load_groups, scalar_mean};
+use waymark_learn::agent::{BatchTensors, NamedConfig, concat_rows, ddpg_bc_actor_loss, gradient_step, group_tensors, load_groups, scalar_mean};
 use waymark_learn::nn::goal_value::{mean_of, min_of, sum_of};
-use waymark_learn::nn::losses::{ddpg_bc_loss, expectile_loss};
+use waymark_learn::nn::losses::expectile_loss;
 use waymark_learn::nn::{Activation, Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, Mlp, MlpSpec, ValueEnsemble};
 use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset, RecordingHooks, Rows};
 
@@ -154,17 +154,9 @@ impl Gciql {
     /// DDPG+BC: the critic scores the policy's mean action (gradient into the actor only).
     fn actor_loss(&self, t: &BatchTensors) -> Result<(Tensor, Metrics), AgentError> {
         let actor_input = Tensor::cat(&[&t.observations, &t.actor_goals], 1)?;
-        let mean = self.actor.mean(&actor_input)?;
-        let policy_action = mean.clamp(-1f32, 1f32)?;
-        let q_pi = min_of(&self.critic.values_frozen(&Tensor::cat(&[&actor_input, &policy_action], 1)?)?)?;
-        let log_prob = self.actor.log_prob_at(&mean, &t.actions)?;
-        let loss = ddpg_bc_loss(&q_pi, &log_prob, self.config.alpha)?;
-        let metrics = vec![
-            ("actor/loss".to_string(), scalar_mean(&loss)?),
-            ("actor/q_pi".to_string(), scalar_mean(&q_pi)?),
-            ("actor/log_prob".to_string(), scalar_mean(&log_prob)?),
-        ];
-        Ok((loss, metrics))
+        ddpg_bc_actor_loss(&self.actor, &actor_input, &t.actions, self.config.alpha, |action| {
+            Ok(min_of(&self.critic.values_frozen(&Tensor::cat(&[&actor_input, action], 1)?)?)?)
+        })
     }
 
     /// The three losses summed, and their metrics.

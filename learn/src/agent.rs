@@ -330,6 +330,28 @@ pub fn concat_rows(a: Rows, b: Rows) -> Result<Tensor, AgentError> {
     Ok(crate::nn::tensor(out, (rows, a.width() + b.width()))?)
 }
 
+/// The DDPG+BC actor loss of OGBench's GCIQL and CRL: `critic` scores the policy's mean action,
+/// clipped to [-1, 1] (gradient into the actor only, through the action), plus `alpha` times
+/// the behaviour-cloning log-likelihood of the data's `actions`; with its metrics.
+pub fn ddpg_bc_actor_loss(
+    actor: &crate::nn::GaussianPolicy,
+    actor_input: &Tensor,
+    actions: &Tensor,
+    alpha: f64,
+    critic: impl Fn(&Tensor) -> Result<Tensor, AgentError>,
+) -> Result<(Tensor, Metrics), AgentError> {
+    let mean = actor.mean(actor_input)?;
+    let q_pi = critic(&mean.clamp(-1f32, 1f32)?)?;
+    let log_prob = actor.log_prob_at(&mean, actions)?;
+    let loss = crate::nn::losses::ddpg_bc_loss(&q_pi, &log_prob, alpha)?;
+    let metrics = vec![
+        ("actor/loss".to_string(), scalar_mean(&loss)?),
+        ("actor/q_pi".to_string(), scalar_mean(&q_pi)?),
+        ("actor/log_prob".to_string(), scalar_mean(&log_prob)?),
+    ];
+    Ok((loss, metrics))
+}
+
 /// One gradient step: backpropagates `loss`, applies `optimizer`, and returns each parameter
 /// group's gradient norm as `{group}/grad_norm`.
 pub fn gradient_step(optimizer: &mut crate::nn::Adam, loss: &Tensor) -> Result<Metrics, AgentError> {
