@@ -1,7 +1,7 @@
 """Issue 18's step-level check: OGBench's own agent and waymark's from the same initial parameters on
 the same batches, update by update (`scripts/lockstep.sh` runs the three steps).
 
-  lockstep.py prepare --agent hiql|gcivl|gcbc|crl --dataset X.npz --steps N --seed S --out DIR [--batch 256] [--hidden 256,256]
+  lockstep.py prepare --agent hiql|gcivl|gcbc|crl|qrl --dataset X.npz --steps N --seed S --out DIR [--batch 256] [--hidden 256,256]
                       [--batches FILE]
       OGBench's agent is created as `reference.py train` creates it; N batches are drawn by its own
       sampler (or read from FILE, e.g. waymark's sampler's, `lockstep sample`); writes DIR/batches.npz
@@ -24,7 +24,8 @@ REFERENCE = os.path.join(HERE, "..", "..", "shared", "tools", "ogbench-reference
 
 # Where each waymark network's flat parameter vector comes from in OGBench's parameter tree, per
 # agent: (waymark name, OGBench module path, ensemble member or None, layout: a LayerNorm MLP's
-# Dense/LayerNorm layers, or a GCActor's actor_net then mean_net), and which of them Adam updates.
+# Dense/LayerNorm layers, a GCActor's actor_net then mean_net, or a scalar), and which of them Adam
+# updates.
 VALUES = [
     ("value.0", ("modules_value", "value_net"), 0, "layer_norm_mlp"),
     ("value.1", ("modules_value", "value_net"), 1, "layer_norm_mlp"),
@@ -39,12 +40,18 @@ NETWORKS = {
     "gcbc": [("actor.mean", ("modules_actor",), None, "actor")],
     "crl": [(f"critic.{part}.{i}", ("modules_critic", part), i, "layer_norm_mlp") for part in ("phi", "psi") for i in (0, 1)]
            + [("actor.mean", ("modules_actor",), None, "actor")],
+    "qrl": [("value.phi", ("modules_value", "phi"), None, "layer_norm_mlp"),
+            ("value.mix_logit", ("modules_value", "alpha", "value"), None, "scalar"),
+            ("lambda.log", ("modules_lam", "log_value"), None, "scalar"),
+            ("dynamics", ("modules_dynamics",), None, "layer_norm_mlp"),
+            ("actor.mean", ("modules_actor",), None, "actor")],
 }
 OPTIMISED = {
     "hiql": ["value.goal_rep", "value.0", "value.1", "low_actor.mean", "high_actor.mean"],
     "gcivl": ["value.0", "value.1", "actor.mean"],
     "gcbc": ["actor.mean"],
     "crl": ["critic.phi.0", "critic.phi.1", "critic.psi.0", "critic.psi.1", "actor.mean"],
+    "qrl": ["value.phi", "value.mix_logit", "lambda.log", "dynamics", "actor.mean"],
 }
 BATCH_FIELDS = ["observations", "next_observations", "actions", "value_goals", "actor_goals", "rewards", "masks"]
 HIERARCHY_FIELDS = ["low_actor_goals", "high_actor_goals", "high_actor_targets"]
@@ -54,7 +61,9 @@ def flat_network(module, member, kind):
     """One network's parameters in waymark's flat order (`MlpSpec::param_names`)."""
     pick = (lambda a: np.asarray(a)[member]) if member is not None else np.asarray
     parts = []
-    if kind == "layer_norm_mlp":
+    if kind == "scalar":
+        parts = [pick(module).reshape(1)]
+    elif kind == "layer_norm_mlp":
         dense = sorted((k for k in module if k.startswith("Dense_")), key=lambda k: int(k.split("_")[1]))
         for i, name in enumerate(dense):
             parts += [pick(module[name]["kernel"]), pick(module[name]["bias"])]
@@ -149,6 +158,13 @@ PAIRS = {
             ("logits of positives", "critic/logits_pos", "critic/logits_pos"),
             ("logits of negatives", "critic/logits_neg", "critic/logits_neg"),
             ("categorical accuracy", "critic/categorical_accuracy", "critic/categorical_accuracy"),
+            ("actor loss", "actor/actor_loss", "actor/loss"),
+            ("Q of the policy's action", "actor/q_mean", "actor/q_pi")],
+    "qrl": [("value loss", "value/value_loss", "value/loss"),
+            ("mean d of random pairs", "value/d_neg_mean", "value/d_neg_mean"),
+            ("mean d of transitions", "value/d_pos_mean", "value/d_pos_mean"),
+            ("lambda", "value/lam", "value/lambda"),
+            ("dynamics loss", "dynamics/dynamics_loss", "dynamics/loss"),
             ("actor loss", "actor/actor_loss", "actor/loss"),
             ("Q of the policy's action", "actor/q_mean", "actor/q_pi")],
 }

@@ -7,7 +7,7 @@
 #   2. waymark's sampler draws STEPS batches; both learners train on those from the same start.
 #   3. Each pair of runs is printed side by side, and the two samplers' goal statistics.
 # usage: scripts/lockstep.sh OUT [AGENT] [STEPS] [SEED]
-#   AGENT hiql (default), gcivl, gcbc or crl; about 10 minutes for HIQL at 2000 steps on one core.
+#   AGENT hiql (default), gcivl, gcbc, crl or qrl; about 10 minutes for HIQL at 2000 steps on one core.
 # env: WAYMARK_BIN (default target/release/waymark), for collecting the dataset when not cached.
 set -euo pipefail
 cd "$(dirname "$0")/.."

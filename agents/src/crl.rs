@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use waymark_base::rng::{WaymarkRng, rng_from_seed};
 use waymark_learn::agent::{BatchTensors, NamedConfig, concat_rows, ddpg_bc_actor_loss, gradient_step, group_tensors, load_groups, scalar_mean};
 use waymark_learn::nn::goal_value::{mean_of, min_of};
+use waymark_learn::nn::losses::softplus;
 use waymark_learn::nn::{Activation, Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, Mlp, MlpSpec};
 use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset, Rows};
 
@@ -146,8 +147,7 @@ pub fn bilinear_logits(phi: &Tensor, psi: &Tensor) -> Result<Tensor, AgentError>
 pub fn contrastive_loss(logits: &Tensor) -> Result<Tensor, AgentError> {
     let n = logits.dim(0)?;
     let labels = Tensor::eye(n, DType::F32, &Device::Cpu)?;
-    let softplus = (logits.relu()? + (logits.abs()?.neg()?.exp()? + 1.0)?.log()?)?;
-    Ok((softplus - (logits * labels)?)?.mean_all()?)
+    Ok((softplus(logits)? - (logits * labels)?)?.mean_all()?)
 }
 
 impl Crl {

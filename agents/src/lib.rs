@@ -7,6 +7,7 @@
 //! - [`gcivl`]: action-free GC-IQL (the HIQL paper's and QPHIL's "GC-IQL"; OGBench's GCIVL),
 //! - [`gciql`]: OGBench's Q-based GCIQL,
 //! - [`crl`]: OGBench's contrastive RL,
+//! - [`qrl`]: OGBench's quasimetric RL,
 //! - [`hiql`]: HIQL with and without its goal representation, and HGCBC,
 //! - [`qphil`]: QPHIL's tokenizer, token sequences, planner and policies.
 //!
@@ -20,6 +21,7 @@ pub mod gciql;
 pub mod gcivl;
 pub mod hiql;
 pub mod qphil;
+pub mod qrl;
 
 pub use crl::CrlConfig;
 pub use gcbc::GcbcConfig;
@@ -27,3 +29,4 @@ pub use gciql::GciqlConfig;
 pub use gcivl::GcivlConfig;
 pub use hiql::HiqlConfig;
 pub use qphil::QphilConfig;
+pub use qrl::QrlConfig;

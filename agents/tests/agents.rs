@@ -14,7 +14,7 @@ use waymark_learn::agent::{config_from_json, default_config, named_configs};
 use waymark_learn::{Agent, AgentContext, GoalBatch, GoalSampler, Rows};
 
 /// Names the registry must hold (the committed results use them).
-const KNOWN: [&str; 14] = [
+const KNOWN: [&str; 15] = [
     "crl",
     "gcbc",
     "gcbc-paper",
@@ -29,6 +29,7 @@ const KNOWN: [&str; 14] = [
     "hiql-norep-paper",
     "qphil",
     "qphil-noaug",
+    "qrl",
 ];
 
 /// Every registered agent name.
@@ -59,13 +60,15 @@ fn small_config(name: &str) -> Box<dyn waymark_learn::AgentConfig> {
     config_from_json(json).unwrap()
 }
 
-/// Every `hidden` list becomes [32, 32], every learning rate 3e-3, and whole-dataset stages
+/// Every `hidden` list becomes [32, 32] (latents wider than 32, CRL's and QRL's, 32), every learning rate 3e-3, and whole-dataset stages
 /// (QPHIL's tokenizer and planner) run two epochs.
 fn shrink(value: &mut serde_json::Value) {
     if let Some(map) = value.as_object_mut() {
         for (key, v) in map.iter_mut() {
             if key.ends_with("hidden") {
                 *v = serde_json::json!([32, 32]);
+            } else if key == "latent_dim" && v.as_u64() > Some(32) {
+                *v = serde_json::json!(32);
             } else if key == "lr" {
                 *v = serde_json::json!(3e-3);
             } else if key.starts_with("epochs") {
@@ -128,15 +131,26 @@ fn every_agent_trains_and_its_state_round_trips() {
         // `gcbc`) it cannot go below 0.5 ln(2 pi) = 0.92 per action dimension, so its excess over
         // that floor must shrink. CRL's actor is led by its Q term (BC weight 0.1), so its
         // likelihood need not rise here; its contrastive critic must rank each row's own goal
-        // above the others' (positive logits above negative ones).
+        // above the others' (positive logits above negative ones). QRL's value loss rewards
+        // spreading random pairs with a softplus that flattens only past 500 steps, so it falls
+        // slowly; its distance must spread random pairs apart while one transition stays within
+        // about a step.
         let json = serde_json::to_value(&config).unwrap();
         if json["type"] == "crl" {
             assert!(last["critic/logits_pos"] > last["critic/logits_neg"], "{name}: {last:?}");
+        }
+        let qrl = json["type"] == "qrl";
+        if qrl {
+            assert!(last["value/d_neg_mean"] > 3.0 * first["value/d_neg_mean"].max(1.0), "{name}: {first:?} -> {last:?}");
+            assert!(last["value/d_pos_mean"] < 0.2 * last["value/d_neg_mean"], "{name}: {last:?}");
+            // The multiplier grows while the constraint is broken on average.
+            assert!(last["value/lambda"] > 1.0 || last["value/step_violation"] < 0.05, "{name}: {last:?}");
         }
         let fixed_std_bc = json["type"] == "gcbc" && json["actor"]["learned_log_std"] == false;
         for (key, before) in &first {
             let after = last[key];
             match key.as_str() {
+                "value/loss" if qrl => assert!(after < *before, "{name} {key}: {before} -> {after}"),
                 "value/loss" | "critic/loss" => {
                     assert!(after < 0.7 * before, "{name} {key}: {before} -> {after}")
                 }
@@ -231,6 +245,7 @@ fn a_preset_sets_every_network_of_an_agent() {
         ("gcivl", &["/actor/hidden"], &["/value/hidden"]),
         ("gciql", &["/actor/hidden"], &["/value_hidden", "/critic_hidden"]),
         ("crl", &["/actor/hidden"], &["/critic_hidden"]),
+        ("qrl", &["/actor/hidden"], &["/value_hidden", "/dynamics_hidden"]),
         ("hiql", &["/low_actor/hidden", "/high_actor/hidden"], &["/value/hidden", "/value/goal_rep/hidden"]),
     ] {
         let mut config = default_config(name).unwrap();
@@ -312,6 +327,13 @@ fn named_configs_carry_their_sources_settings() {
     assert_eq!(actor(&crl, "actor"), ogbench_actor);
     assert_eq!((crl["alpha"].as_f64(), crl["latent_dim"].as_u64()), (Some(0.1), Some(512)));
     assert_eq!((crl["sampler"]["value_p_trajgoal"].as_f64(), crl["sampler"]["value_geom_sample"].as_bool()), (Some(1.0), Some(true)));
+    // OGBench's qrl config and antmaze-navigate command: BC weight 0.003, margin 0.05, IQE
+    // components of 8 over a latent of 512, value goals all random states.
+    let qrl = get("qrl");
+    assert_eq!(actor(&qrl, "actor"), ogbench_actor);
+    assert_eq!((qrl["alpha"].as_f64(), qrl["eps"].as_f64()), (Some(0.003), Some(0.05)));
+    assert_eq!((qrl["latent_dim"].as_u64(), qrl["dim_per_component"].as_u64()), (Some(512), Some(8)));
+    assert_eq!((qrl["sampler"]["value_p_randomgoal"].as_f64(), qrl["sampler"]["actor_p_trajgoal"].as_f64()), (Some(1.0), Some(1.0)));
     // HGCBC is the HIQL repository's command: its actors and no weighting.
     let hgcbc = get("hgcbc");
     assert_eq!((actor(&hgcbc, "low_actor"), hgcbc["low_temperature"].as_f64()), (paper_actor, Some(0.0)));

@@ -29,6 +29,11 @@ pub fn awr_loss(log_prob: &Tensor, adv: &Tensor, temperature: f64) -> Result<(Te
     Ok(((&weights * log_prob)?.mean_all()?.neg()?, weights))
 }
 
+/// `ln(1 + exp(x))`, written `max(x, 0) + ln(1 + exp(-|x|))` so no large `x` overflows.
+pub fn softplus(x: &Tensor) -> Result<Tensor, NnError> {
+    Ok((x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?)?)
+}
+
 /// OGBench's DDPG+BC actor loss: `-mean(q) / stopgrad(mean|q| + 1e-6) - alpha * mean(log_prob)`,
 /// where `q` is the critic at the policy's action (differentiable w.r.t. the action only) and
 /// `log_prob` the policy's log-density of the dataset action. Dividing by `mean|q|` makes
@@ -79,6 +84,15 @@ mod tests {
         // Temperature 0 is behaviour cloning.
         let (bc, _) = awr_loss(&log_prob, &adv, 0.0).unwrap();
         assert!((bc.to_scalar::<f32>().unwrap() - 3.5 / 3.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn softplus_is_stable_at_both_ends() {
+        let got = softplus(&tensor(vec![-100.0, 0.0, 1.0, 100.0], 4).unwrap()).unwrap().to_vec1::<f32>().unwrap();
+        let expected = [(-100f64).exp(), 2f64.ln(), (1.0 + 1f64.exp()).ln(), 100.0];
+        for (g, e) in got.iter().zip(expected) {
+            assert!((*g as f64 - e).abs() < 1e-6 * e.max(1.0), "{got:?}");
+        }
     }
 
     #[test]
