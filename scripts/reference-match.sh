@@ -10,7 +10,7 @@
 #
 # usage: scripts/reference-match.sh IMPL AGENT SEED [LABEL] [-- extra train args]
 #   IMPL:  ogbench | waymark
-#   AGENT: ogbench: hiql | gcbc | gcivl | gciql (their defaults are the antmaze-navigate settings)
+#   AGENT: ogbench: hiql | gcbc | gcivl | gciql | crl | qrl (their defaults are the antmaze-navigate settings)
 #          waymark: any `waymark agents` name
 #   LABEL: the row's name (default AGENT); extra args go to the trainer, e.g. for waymark
 #          `-- --set low_temperature=1`, for OGBench `-- --set low_alpha=1.0`.
