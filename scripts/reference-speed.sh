@@ -3,7 +3,7 @@
 # updates of the reference-match budget (batch 256, 256x256 networks, the cpu-20k-300ep data) on
 # its own core at the same time, with nothing else running; steps/s are measured between updates
 # 1000 and 3000, after OGBench's JIT compilation and waymark's warm-up.
-# usage: scripts/reference-speed.sh AGENT   (hiql | gcbc | gcivl | gciql)
+# usage: scripts/reference-speed.sh AGENT   (hiql | gcbc | gcivl | gciql | crl | qrl)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 agent=$1
