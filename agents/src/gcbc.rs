@@ -15,7 +15,7 @@ use std::collections::HashMap;
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 use waymark_base::rng::{WaymarkRng, rng_from_seed};
-use waymark_learn::agent::{NamedConfig, concat_rows, gradient_step, group_tensors, load_groups};
+use waymark_learn::agent::{NamedConfig, checkpoint_tensors, concat_rows, gradient_step, load_checkpoint};
 use waymark_learn::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig};
 use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalInput, GoalSamplerConfig, Metrics, Preset, Rows};
 
@@ -145,14 +145,11 @@ impl Agent for Gcbc {
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
-        let mut tensors = group_tensors(&self.actor.params("actor"));
-        tensors.extend(self.optimizer.state()?);
-        Ok(tensors)
+        checkpoint_tensors(&self.actor.params("actor"), &self.optimizer)
     }
 
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
-        load_groups(&self.actor.params("actor"), tensors)?;
-        Ok(self.optimizer.load_state(tensors)?)
+        load_checkpoint(&self.actor.params("actor"), &mut self.optimizer, tensors)
     }
 }
 

@@ -11,7 +11,9 @@ use std::collections::HashMap;
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
 use waymark_base::rng::{WaymarkRng, rng_from_seed};
-use waymark_learn::agent::{BatchTensors, NamedConfig, concat_rows, ddpg_bc_actor_loss, gradient_step, group_tensors, load_groups, scalar_mean};
+use waymark_learn::agent::{
+    BatchTensors, NamedConfig, checkpoint_tensors, concat_rows, ddpg_bc_actor_loss, gradient_step, load_checkpoint, scalar_mean,
+};
 use waymark_learn::nn::goal_value::{mean_of, min_of, sum_of};
 use waymark_learn::nn::losses::expectile_loss;
 use waymark_learn::nn::{Activation, Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, Mlp, MlpSpec, ValueEnsemble};
@@ -195,14 +197,11 @@ impl Agent for Gciql {
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
-        let mut tensors = group_tensors(&self.checkpoint_groups());
-        tensors.extend(self.optimizer.state()?);
-        Ok(tensors)
+        checkpoint_tensors(&self.checkpoint_groups(), &self.optimizer)
     }
 
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
-        load_groups(&self.checkpoint_groups(), tensors)?;
-        Ok(self.optimizer.load_state(tensors)?)
+        load_checkpoint(&self.checkpoint_groups(), &mut self.optimizer, tensors)
     }
 }
 

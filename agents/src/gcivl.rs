@@ -17,7 +17,7 @@ use std::collections::HashMap;
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 use waymark_base::rng::{WaymarkRng, rng_from_seed};
-use waymark_learn::agent::{BatchTensors, NamedConfig, gradient_step, group_tensors, load_groups};
+use waymark_learn::agent::{BatchTensors, NamedConfig, checkpoint_tensors, gradient_step, load_checkpoint};
 use waymark_learn::ivl::{IvlInputs, IvlLearner, IvlSettings};
 use waymark_learn::nn::{Adam, AdamConfig, GaussianPolicyConfig, GoalValueConfig};
 use waymark_learn::{Agent, AgentConfig, AgentContext, AgentError, GoalBatch, GoalSamplerConfig, Metrics, Preset, RecordingHooks, Rows};
@@ -166,14 +166,11 @@ impl Agent for Gcivl {
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
-        let mut tensors = group_tensors(&self.learner.checkpoint_groups());
-        tensors.extend(self.optimizer.state()?);
-        Ok(tensors)
+        checkpoint_tensors(&self.learner.checkpoint_groups(), &self.optimizer)
     }
 
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
-        load_groups(&self.learner.checkpoint_groups(), tensors)?;
-        Ok(self.optimizer.load_state(tensors)?)
+        load_checkpoint(&self.learner.checkpoint_groups(), &mut self.optimizer, tensors)
     }
 }
 

@@ -30,7 +30,9 @@ use std::collections::HashMap;
 use candle_core::{Tensor, Var};
 use serde::{Deserialize, Serialize};
 use waymark_base::rng::{WaymarkRng, rng_from_seed};
-use waymark_learn::agent::{BatchTensors, HierarchyTensors, NamedConfig, gradient_step, group_tensors, load_groups, rows_tensor, scalar_mean};
+use waymark_learn::agent::{
+    BatchTensors, HierarchyTensors, NamedConfig, checkpoint_tensors, gradient_step, load_checkpoint, rows_tensor, scalar_mean,
+};
 use waymark_learn::nn::goal_value::{ivl_value_loss, length_normalize};
 use waymark_learn::nn::losses::awr_loss;
 use waymark_learn::nn::{Adam, AdamConfig, GaussianPolicy, GaussianPolicyConfig, GoalRepConfig, GoalValue, GoalValueConfig};
@@ -408,14 +410,11 @@ impl Agent for Hiql {
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
-        let mut tensors = group_tensors(&self.checkpoint_groups());
-        tensors.extend(self.optimizer.state()?);
-        Ok(tensors)
+        checkpoint_tensors(&self.checkpoint_groups(), &self.optimizer)
     }
 
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
-        load_groups(&self.checkpoint_groups(), tensors)?;
-        Ok(self.optimizer.load_state(tensors)?)
+        load_checkpoint(&self.checkpoint_groups(), &mut self.optimizer, tensors)
     }
 }
 

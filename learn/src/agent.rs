@@ -442,9 +442,22 @@ pub fn load_groups(groups: &[(String, candle_core::Var)], tensors: &HashMap<Stri
     Ok(())
 }
 
-/// The tensors of parameter groups, for [`Agent::state`].
-pub fn group_tensors(groups: &[(String, candle_core::Var)]) -> Vec<(String, Tensor)> {
-    groups.iter().map(|(n, v)| (n.clone(), v.as_tensor().clone())).collect()
+/// A checkpoint of parameter groups and the Adam that trains them, for [`Agent::state`]: each
+/// group's tensor under its name, then the optimiser's moments and step.
+pub fn checkpoint_tensors(groups: &[(String, candle_core::Var)], optimizer: &crate::nn::Adam) -> Result<Vec<(String, Tensor)>, AgentError> {
+    let mut tensors: Vec<(String, Tensor)> = groups.iter().map(|(n, v)| (n.clone(), v.as_tensor().clone())).collect();
+    tensors.extend(optimizer.state()?);
+    Ok(tensors)
+}
+
+/// Restores what [`checkpoint_tensors`] wrote, for [`Agent::load_state`].
+pub fn load_checkpoint(
+    groups: &[(String, candle_core::Var)],
+    optimizer: &mut crate::nn::Adam,
+    tensors: &HashMap<String, Tensor>,
+) -> Result<(), AgentError> {
+    load_groups(groups, tensors)?;
+    Ok(optimizer.load_state(tensors)?)
 }
 
 #[cfg(test)]

@@ -30,7 +30,7 @@ use super::inference::{Control, InferenceConfig, PlanEvent, PlanFollower, best_p
 use super::planner::{Planner, PlannerConfig};
 use super::sequences::{Token, clean, stitch};
 use super::tokenizer::{Tokenizer, TokenizerConfig, TripletBatch, TripletSampler, token_consistency};
-use waymark_learn::agent::{AgentEvent, BatchTensors, LandmarkMap, NamedConfig, gradient_step, group_tensors, load_groups, xy_of};
+use waymark_learn::agent::{AgentEvent, BatchTensors, LandmarkMap, NamedConfig, checkpoint_tensors, gradient_step, load_checkpoint, xy_of};
 use waymark_learn::ivl::{IvlInputs, IvlLearner, IvlSettings};
 use waymark_learn::nn::checkpoint::{counter_from, counter_tensor};
 use waymark_learn::nn::goal_value::IvlBatch;
@@ -635,8 +635,7 @@ impl Agent for Qphil {
     }
 
     fn state(&self) -> Result<Vec<(String, Tensor)>, AgentError> {
-        let mut tensors = group_tensors(&self.checkpoint_groups());
-        tensors.extend(self.optimizer.state()?);
+        let mut tensors = checkpoint_tensors(&self.checkpoint_groups(), &self.optimizer)?;
         tensors.extend(prefixed("qphil.tokenizer", self.tokenizer.state()?));
         tensors.extend(prefixed("qphil.planner", self.planner.state()?));
         tensors.push(("qphil.updates".into(), counter_tensor(self.updates)?));
@@ -645,8 +644,7 @@ impl Agent for Qphil {
     }
 
     fn load_state(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), AgentError> {
-        load_groups(&self.checkpoint_groups(), tensors)?;
-        self.optimizer.load_state(tensors)?;
+        load_checkpoint(&self.checkpoint_groups(), &mut self.optimizer, tensors)?;
         // A missing part is named by its key in the checkpoint, prefix included.
         let parts = [("qphil.tokenizer", self.tokenizer.state()?), ("qphil.planner", self.planner.state()?)];
         if let Some((key, _)) = parts.into_iter().flat_map(|(prefix, part)| prefixed(prefix, part)).find(|(key, _)| !tensors.contains_key(key)) {

@@ -209,14 +209,11 @@ impl Planner {
 
     /// Every tensor of the planner, for checkpoints.
     pub fn state(&self) -> Result<Vec<(String, candle_core::Tensor)>, AgentError> {
-        let mut tensors = waymark_learn::agent::group_tensors(&self.transformer.params("planner"));
-        tensors.extend(self.optimizer.state()?);
-        Ok(tensors)
+        waymark_learn::agent::checkpoint_tensors(&self.transformer.params("planner"), &self.optimizer)
     }
 
     pub fn load_state(&mut self, tensors: &std::collections::HashMap<String, candle_core::Tensor>) -> Result<(), AgentError> {
-        waymark_learn::agent::load_groups(&self.transformer.params("planner"), tensors)?;
-        Ok(self.optimizer.load_state(tensors)?)
+        waymark_learn::agent::load_checkpoint(&self.transformer.params("planner"), &mut self.optimizer, tensors)
     }
 }
 
