@@ -449,9 +449,15 @@ mod tests {
     }
 
     #[test]
-    fn goals_must_be_full_states() {
+    fn goals_must_be_full_states_and_components_must_tile_the_latent() {
         let ctx = AgentContext { obs_dim: 4, goal_dim: 2, action_dim: 1, seed: 0, maze: None };
         let err = QrlConfig::default().build(&ctx).err().unwrap().to_string();
         assert!(err.contains("full states"), "{err}");
+        let ctx = AgentContext { goal_dim: 4, ..ctx };
+        for dim_per_component in [0, 3] {
+            let config = QrlConfig { dim_per_component, ..QrlConfig::default() };
+            let err = config.build(&ctx).err().unwrap().to_string();
+            assert!(err.contains("multiple of dim_per_component"), "{err}");
+        }
     }
 }
