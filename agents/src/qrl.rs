@@ -254,7 +254,7 @@ impl Qrl {
     /// them, with a reward that flattens past 500 steps) plus `lambda` times the one-step
     /// violation `relu(d(s, s') - 1)^2`; `lambda` itself descends `lambda (eps - violation)`, so it
     /// grows while the constraint is broken. Returns the loss and `phi(s)`, `phi(s')` for the
-    /// dynamics loss.
+    /// dynamics and actor losses.
     fn value_loss(&self, t: &BatchTensors) -> Result<(Tensor, Metrics, Tensor, Tensor), AgentError> {
         let phi = &self.distance.phi;
         let (state, next) = (phi.forward(&t.observations)?, phi.forward(&t.next_observations)?);
@@ -298,11 +298,10 @@ impl Qrl {
     }
 
     /// DDPG+BC on `Q(s, a, g) = -d(phi(s) + f(phi(s), a), phi(g))` (gradient into the actor
-    /// only, through the action).
-    fn actor_loss(&self, t: &BatchTensors) -> Result<(Tensor, Metrics), AgentError> {
+    /// only, through the action); `state` is the value loss's `phi(s)`, detached here.
+    fn actor_loss(&self, t: &BatchTensors, state: &Tensor) -> Result<(Tensor, Metrics), AgentError> {
         let actor_input = Tensor::cat(&[&t.observations, &t.actor_goals], 1)?;
-        let phi = &self.distance.phi;
-        let (state, goal) = (phi.forward_detached(&t.observations)?, phi.forward_detached(&t.actor_goals)?);
+        let (state, goal) = (state.detach(), self.distance.phi.forward_detached(&t.actor_goals)?);
         ddpg_bc_actor_loss(&self.actor, &actor_input, &t.actions, self.config.alpha, |action| {
             let predicted = (&state + self.dynamics.forward_frozen(&Tensor::cat(&[&state, action], 1)?)?)?;
             Ok(self.distance.between(&predicted, &goal, true)?.neg()?)
@@ -314,7 +313,7 @@ impl Qrl {
         let t = BatchTensors::new(batch)?;
         let (value_loss, mut metrics, state, next) = self.value_loss(&t)?;
         let (dynamics_loss, dynamics_metrics) = self.dynamics_loss(&t, &state, &next)?;
-        let (actor_loss, actor_metrics) = self.actor_loss(&t)?;
+        let (actor_loss, actor_metrics) = self.actor_loss(&t, &state)?;
         metrics.extend(dynamics_metrics);
         metrics.extend(actor_metrics);
         Ok(((value_loss + dynamics_loss + actor_loss)?, metrics))

@@ -60,8 +60,8 @@ fn small_config(name: &str) -> Box<dyn waymark_learn::AgentConfig> {
     config_from_json(json).unwrap()
 }
 
-/// Every `hidden` list becomes [32, 32] (latents wider than 32, CRL's and QRL's, 32), every learning rate 3e-3, and whole-dataset stages
-/// (QPHIL's tokenizer and planner) run two epochs.
+/// Every `hidden` list becomes [32, 32], latents wider than 32 (CRL's and QRL's) 32, every
+/// learning rate 3e-3, and whole-dataset stages (QPHIL's tokenizer and planner) run two epochs.
 fn shrink(value: &mut serde_json::Value) {
     if let Some(map) = value.as_object_mut() {
         for (key, v) in map.iter_mut() {

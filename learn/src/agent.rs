@@ -330,7 +330,7 @@ pub fn concat_rows(a: Rows, b: Rows) -> Result<Tensor, AgentError> {
     Ok(crate::nn::tensor(out, (rows, a.width() + b.width()))?)
 }
 
-/// The DDPG+BC actor loss of OGBench's GCIQL and CRL: `critic` scores the policy's mean action,
+/// The DDPG+BC actor loss of OGBench's GCIQL, CRL and QRL: `critic` scores the policy's mean action,
 /// clipped to [-1, 1] (gradient into the actor only, through the action), plus `alpha` times
 /// the behaviour-cloning log-likelihood of the data's `actions`; with its metrics.
 pub fn ddpg_bc_actor_loss(
