@@ -620,6 +620,9 @@ fn bench_prepare_writes_a_job_array_that_runs_and_status_counts_its_cells() {
     assert!(started.iter().all(|c| c["checkpoint_step"] == 200 && c["cell"]["agent"] == "gcivl"), "{started:?}");
     let text = String::from_utf8_lossy(&waymark(&tmp.0, &["bench", "status", out_s]).stdout).into_owned();
     assert!(text.contains("2 cells done, 2 started, 4 missing of 8"), "{text}");
+    // Each shard names the runs it trains, so one run can be started by its shard.
+    assert!(text.contains("shard 1/4: 0 done, 0 started, 2 missing: gcbc__pointmaze-medium-navigate-v0__seed1\n"), "{text}");
+    assert_eq!(status["shards"][3]["runs"], serde_json::json!(["gcivl__pointmaze-medium-navigate-v0__seed1"]), "{status}");
 }
 
 #[test]

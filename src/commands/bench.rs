@@ -157,7 +157,7 @@ fn print_status(dir: &Path, shards: Option<usize>, json: bool) -> Result<()> {
     let (done, started, missing) = report.shards.iter().fold((0, 0, 0), |(d, s, m), x| (d + x.done, s + x.started, m + x.missing));
     println!("{}: {done} cells done, {started} started, {missing} missing of {}", dir.display(), report.cells.len());
     for shard in &report.shards {
-        println!("  shard {}: {} done, {} started, {} missing", shard.shard, shard.done, shard.started, shard.missing);
+        println!("  shard {}: {} done, {} started, {} missing: {}", shard.shard, shard.done, shard.started, shard.missing, shard.runs.join(", "));
     }
     for c in &report.cells {
         if let CellState::Started { checkpoint_step, last_write_seconds_ago } = &c.state {

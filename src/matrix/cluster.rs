@@ -133,13 +133,16 @@ pub struct CellStatus {
     pub state: CellState,
 }
 
-/// A shard's counts.
+/// A shard's counts and the training runs it owns.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct ShardStatus {
     pub shard: String,
     pub done: usize,
     pub started: usize,
     pub missing: usize,
+    /// The run directories' names (`runs/<name>`), in the order the shard trains them: what
+    /// `--shard I/N` will run, so one run can be started on a chosen core.
+    pub runs: Vec<String>,
 }
 
 /// The state of a bench directory.
@@ -174,6 +177,9 @@ pub fn status(dir: &Path, shards: usize) -> Result<BenchStatus> {
         let shard = Shard::new(index, shards)?;
         let mut count = ShardStatus { shard: shard.to_string(), ..ShardStatus::default() };
         for cell in plan.shard_cells(shard) {
+            if !count.runs.contains(&cell.run_name()) {
+                count.runs.push(cell.run_name());
+            }
             let run = cell.run_dir(dir);
             let state = if is_finished(dir, &cell, &plan.preset)? {
                 count.done += 1;
