@@ -177,8 +177,10 @@ pub fn status(dir: &Path, shards: usize) -> Result<BenchStatus> {
         let shard = Shard::new(index, shards)?;
         let mut count = ShardStatus { shard: shard.to_string(), ..ShardStatus::default() };
         for cell in plan.shard_cells(shard) {
-            if !count.runs.contains(&cell.run_name()) {
-                count.runs.push(cell.run_name());
+            // `shard_cells` keeps a run's cells together, so a new name starts a new run.
+            let name = cell.run_name();
+            if count.runs.last() != Some(&name) {
+                count.runs.push(name);
             }
             let run = cell.run_dir(dir);
             let state = if is_finished(dir, &cell, &plan.preset)? {
