@@ -61,9 +61,14 @@ pub fn bootstrap_ci95(seeds: &[(f64, usize)]) -> Option<[f64; 2]> {
 
 /// The 2.5th and 97.5th percentiles of bootstrap replicates (sorted in place).
 fn central_95(replicates: &mut [f64]) -> [f64; 2] {
-    replicates.sort_by(f64::total_cmp);
-    let at = |q: f64| replicates[((replicates.len() - 1) as f64 * q).round() as usize];
-    [at(0.025), at(0.975)]
+    quantile_pair(replicates, [0.025, 0.975])
+}
+
+/// The `q[0]` and `q[1]` quantiles of `values` (sorted in place), each the nearest-rank value;
+/// `values` must not be empty.
+pub fn quantile_pair(values: &mut [f64], q: [f64; 2]) -> [f64; 2] {
+    values.sort_by(f64::total_cmp);
+    q.map(|q| values[((values.len() - 1) as f64 * q).round() as usize])
 }
 
 /// The interquartile mean of `values`: the mean of the middle half, after cutting

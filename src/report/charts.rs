@@ -8,7 +8,7 @@ use waymark_envs::maze::{CELL_SIZE, MazeGrid};
 use super::svg::{Axes, Canvas, colour, esc, tick_labels, ticks};
 use super::{DatasetMap, RunLosses};
 use crate::evaluate::EpisodePath;
-use crate::matrix::{Table, TableEntry, iqm_ci95};
+use crate::matrix::{Table, TableEntry, iqm_ci95, quantile_pair};
 
 /// One chart of the report: its file name (for `--png`) and its SVG.
 pub struct Chart {
@@ -149,9 +149,7 @@ fn legend(canvas: &mut Canvas, x: f64, y: f64, colour: &str, text: &str) {
 /// Values between the 1st and 99th percentile: the y range of a loss chart, so one early spike
 /// does not flatten every curve (points beyond are drawn at the frame).
 fn robust_range(values: &mut [f64]) -> [f64; 2] {
-    values.sort_by(f64::total_cmp);
-    let at = |q: f64| values[((values.len() - 1) as f64 * q).round() as usize];
-    [at(0.01), at(0.99)]
+    quantile_pair(values, [0.01, 0.99])
 }
 
 /// One loss of one agent on one env over training: a thin line per run, their mean in bold and
