@@ -103,3 +103,26 @@ fn committed_tables_are_what_their_cells_say() {
     }
     assert!(checked >= 4, "found {checked} committed bench dirs");
 }
+
+/// The committed presets load, and one built on another (`base`) keeps every setting of its
+/// base that it does not state: the runs of its tables ran with what `presets show` prints.
+#[test]
+fn committed_presets_load_and_variants_change_only_what_they_state() {
+    let presets = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/results/presets");
+    let mut variants = 0;
+    for entry in std::fs::read_dir(&presets).unwrap() {
+        let path = entry.unwrap().path();
+        let preset = waymark_learn::Preset::load(path.to_str().unwrap()).unwrap();
+        let own: toml::Table = toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let Some(base) = own.get("base").and_then(toml::Value::as_str) else { continue };
+        let base = waymark_learn::Preset::load(presets.join(base).to_str().unwrap()).unwrap();
+        let (preset, base) = (serde_json::to_value(&preset).unwrap(), serde_json::to_value(&base).unwrap());
+        for (key, value) in base.as_object().unwrap() {
+            if !own.contains_key(key) {
+                assert_eq!(&preset[key], value, "{}: `{key}` is not its base's", path.display());
+            }
+        }
+        variants += 1;
+    }
+    assert!(variants >= 4, "found {variants} presets with a base");
+}

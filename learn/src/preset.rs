@@ -2,7 +2,10 @@
 //! sizes: minutes for the BC agents on two cores, hours for the value-based ones), `paper`
 //! (the reference's 1M steps at batch 1024 with the paper's network sizes), `demo-point` and
 //! `demo-ant` (the README demo's two benches).
-//! `waymark presets show NAME` prints one; `--preset FILE.toml` reads a user's.
+//! `waymark presets show NAME` prints one; `--preset FILE.toml` reads a user's. A file may
+//! start from another preset with `base = "NAME"` or `base = "OTHER.toml"` (a path relative to
+//! the file): its own keys replace the base's, and its tables (`[dataset]`, `[agents.qphil]`)
+//! replace the base's key by key, so a variant states only what it changes.
 
 use serde::{Deserialize, Serialize};
 
@@ -48,6 +51,9 @@ pub const MAX_TRAIN_STEPS: u64 = 100_000_000;
 pub const MAX_BATCH_SIZE: usize = 65_536;
 /// The most evaluation episodes one evaluation runs (presets, `eval --episodes`).
 pub const MAX_EPISODES: usize = 100_000;
+/// The most presets one `base` chain may hold, the file itself included: a longer chain is
+/// an error rather than a runaway (a cycle is reported as one before it gets there).
+pub const MAX_BASE_CHAIN: usize = 8;
 
 /// Size of the dataset a preset collects.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -67,20 +73,21 @@ pub const BUILTIN: [(&str, &str); 5] = [
 ];
 
 impl Preset {
-    /// A built-in preset by name, or a preset file (`.toml`).
+    /// A built-in preset by name, or a preset file (`.toml`), with its `base` chain resolved.
     pub fn load(name_or_path: &str) -> Result<Preset, String> {
-        let (text, origin) = match BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
-            Some((_, text)) => (text.to_string(), format!("built-in preset {name_or_path}")),
-            None if name_or_path.ends_with(".toml") => {
-                (std::fs::read_to_string(name_or_path).map_err(|e| format!("{name_or_path}: {e}"))?, name_or_path.to_string())
-            }
-            None => {
-                let names: Vec<&str> = BUILTIN.iter().map(|(n, _)| *n).collect();
-                return Err(format!("unknown preset {name_or_path:?}; built-in: {}, or a .toml file", names.join(", ")));
-            }
+        let (text, origin) = preset_text(name_or_path, None)?;
+        let name = origin.name.clone();
+        let table: toml::Table = toml::from_str(&text).map_err(|e| format!("{name}: {e}"))?;
+        let preset: Preset = if table.contains_key("base") {
+            let mut chain = Vec::new();
+            let resolved = resolve_base(table, origin, &mut chain)?;
+            let bases: Vec<&str> = chain[1..].iter().map(|o| o.name.as_str()).collect();
+            serde_json::from_value(resolved).map_err(|e| format!("{name} (over {}): {e}", bases.join(" over ")))?
+        } else {
+            // Parsed from the text, not the table, so a wrong field keeps its line and column.
+            toml::from_str(&text).map_err(|e| format!("{name}: {e}"))?
         };
-        let preset: Preset = toml::from_str(&text).map_err(|e| format!("{origin}: {e}"))?;
-        preset.validate().map_err(|e| format!("{origin}: {e}"))?;
+        preset.validate().map_err(|e| format!("{name}: {e}"))?;
         Ok(preset)
     }
 
@@ -124,6 +131,56 @@ impl Preset {
         }
         Ok(())
     }
+}
+
+/// Where a preset's text came from: `name` for messages, `key` to tell two names of one file
+/// apart (a cycle), `dir` for the paths its `base` names (`None` for a built-in preset).
+struct PresetOrigin {
+    name: String,
+    key: String,
+    dir: Option<std::path::PathBuf>,
+}
+
+/// The text of a built-in preset or of a `.toml` file (a relative path taken from `dir`).
+fn preset_text(name_or_path: &str, dir: Option<&std::path::Path>) -> Result<(String, PresetOrigin), String> {
+    if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+        let name = format!("built-in preset {name_or_path}");
+        return Ok((text.to_string(), PresetOrigin { key: name.clone(), name, dir: None }));
+    }
+    if !name_or_path.ends_with(".toml") {
+        let names: Vec<&str> = BUILTIN.iter().map(|(n, _)| *n).collect();
+        return Err(format!("unknown preset {name_or_path:?}; built-in: {}, or a .toml file", names.join(", ")));
+    }
+    let path = dir.map_or_else(|| std::path::PathBuf::from(name_or_path), |d| d.join(name_or_path));
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{name}: {e}"))?;
+    let key = std::fs::canonicalize(&path).map_or_else(|_| name.clone(), |p| p.display().to_string());
+    let dir = Some(path.parent().map(std::path::Path::to_path_buf).unwrap_or_default());
+    Ok((text, PresetOrigin { name, key, dir }))
+}
+
+/// `table` (the preset from `origin`) over its `base` chain, as one JSON object; `chain`
+/// gathers the presets read, the file itself first.
+fn resolve_base(mut table: toml::Table, origin: PresetOrigin, chain: &mut Vec<PresetOrigin>) -> Result<serde_json::Value, String> {
+    if let Some(first) = chain.iter().position(|o| o.key == origin.key) {
+        let names: Vec<&str> = chain[first..].iter().map(|o| o.name.as_str()).collect();
+        return Err(format!("preset bases form a cycle: {} -> {}", names.join(" -> "), origin.name));
+    }
+    if chain.len() == MAX_BASE_CHAIN {
+        return Err(format!("{}: more than {MAX_BASE_CHAIN} presets in one base chain", chain[0].name));
+    }
+    let base = table.remove("base");
+    let json = serde_json::to_value(&table).map_err(|e| format!("{}: {e}", origin.name))?;
+    let dir = origin.dir.clone();
+    let name = origin.name.clone();
+    chain.push(origin);
+    let Some(base) = base else { return Ok(json) };
+    let base = base.as_str().ok_or_else(|| format!("{name}: base must be a preset name or a .toml path, not {base}"))?;
+    let (text, base_origin) = preset_text(base, dir.as_deref()).map_err(|e| format!("{name}: base: {e}"))?;
+    let base_table: toml::Table = toml::from_str(&text).map_err(|e| format!("{}: {e}", base_origin.name))?;
+    let mut resolved = resolve_base(base_table, base_origin, chain)?;
+    merge(&mut resolved, &json);
+    Ok(resolved)
 }
 
 /// Per-maze agent settings, `[MAZE.AGENT]` tables merged into agent configs
@@ -183,5 +240,91 @@ mod tests {
         assert_eq!((paper.train_steps, paper.batch_size), (1_000_000, 1024));
         assert_eq!((paper.actor_hidden.clone(), paper.value_hidden.clone()), (None, None));
         assert!(Preset::load("huge").unwrap_err().contains("smoke, quick, paper"));
+    }
+
+    /// A fresh directory holding `files` (name, text).
+    fn preset_dir(tag: &str, files: &[(&str, &str)]) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("waymark-preset-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        for (name, text) in files {
+            std::fs::create_dir_all(dir.join(name).parent().unwrap()).unwrap();
+            std::fs::write(dir.join(name), text).unwrap();
+        }
+        dir
+    }
+
+    const BASE: &str = r#"
+name = "base"
+description = "the base"
+train_steps = 1000
+batch_size = 64
+log_every = 10
+validate_every = 100
+checkpoint_every = 100
+eval_episodes = 5
+eval_at = [500]
+actor_hidden = [32, 32]
+value_hidden = [32, 32]
+[dataset]
+episodes = 10
+steps = 100
+[agents.qphil]
+tokenizer = { epochs = 3 }
+planner = { epochs = 7, epochs_stitched = 2 }
+"#;
+
+    #[test]
+    fn a_variant_states_only_what_it_changes() {
+        let variant = "base = \"../base.toml\"\nname = \"long\"\ntrain_steps = 5000\neval_at = [500, 1000]\n[agents.qphil.planner]\nepochs = 9\n";
+        let dir = preset_dir("variant", &[("base.toml", BASE), ("sub/long.toml", variant)]);
+        // The base path is relative to the variant's file, not to the working directory.
+        let long = Preset::load(dir.join("sub/long.toml").to_str().unwrap()).unwrap();
+        let base = Preset::load(dir.join("base.toml").to_str().unwrap()).unwrap();
+        assert_eq!((long.name.as_str(), long.description.as_str(), long.train_steps), ("long", "the base", 5000));
+        assert_eq!((long.eval_at.clone(), long.dataset.clone(), long.batch_size), (vec![500, 1000], base.dataset.clone(), 64));
+        // Tables merge key by key: the planner's epochs change, its stitched epochs and the
+        // tokenizer stay the base's.
+        let qphil = &long.agents["qphil"];
+        assert_eq!(qphil["planner"]["epochs"].as_integer(), Some(9));
+        assert_eq!(qphil["planner"]["epochs_stitched"].as_integer(), Some(2));
+        assert_eq!(qphil["tokenizer"]["epochs"].as_integer(), Some(3));
+        // A built-in base.
+        std::fs::write(dir.join("smoke2.toml"), "base = \"smoke\"\nname = \"smoke2\"\nbatch_size = 8\n").unwrap();
+        let smoke2 = Preset::load(dir.join("smoke2.toml").to_str().unwrap()).unwrap();
+        let smoke = Preset::load("smoke").unwrap();
+        assert_eq!(smoke2, Preset { name: "smoke2".into(), batch_size: 8, ..smoke });
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn broken_base_chains_are_clear_errors() {
+        let chain: Vec<(String, String)> = (0..MAX_BASE_CHAIN).map(|i| (format!("c{i}.toml"), format!("base = \"c{}.toml\"\n", i + 1))).collect();
+        let mut files: Vec<(&str, &str)> = vec![
+            ("a.toml", "base = \"b.toml\"\n"),
+            ("b.toml", "base = \"./a.toml\"\n"),
+            ("missing.toml", "base = \"nowhere.toml\"\n"),
+            ("number.toml", "base = 3\n"),
+            ("unknown.toml", "base = \"base.toml\"\nbatchsize = 3\n"),
+            ("invalid.toml", "base = \"base.toml\"\ntrain_steps = 0\n"),
+            ("base.toml", BASE),
+        ];
+        files.extend(chain.iter().map(|(n, t)| (n.as_str(), t.as_str())));
+        files.push(("c8.toml", BASE));
+        let dir = preset_dir("broken", &files);
+        let err = |name: &str| Preset::load(dir.join(name).to_str().unwrap()).unwrap_err();
+        let cycle = err("a.toml");
+        assert!(cycle.contains("cycle") && cycle.contains("a.toml -> ") && cycle.contains("b.toml"), "{cycle}");
+        let missing = err("missing.toml");
+        assert!(missing.contains("missing.toml: base: ") && missing.contains("nowhere.toml"), "{missing}");
+        assert!(err("number.toml").contains("base must be a preset name or a .toml path, not 3"));
+        let unknown = err("unknown.toml");
+        assert!(unknown.contains("unknown field `batchsize`") && unknown.contains("unknown.toml (over "), "{unknown}");
+        assert!(err("invalid.toml").contains("train_steps must be at least 1"));
+        // c0 -> c1 -> ... -> c8 is nine presets, one more than a chain may hold.
+        let long = err("c0.toml");
+        assert!(long.contains(&format!("more than {MAX_BASE_CHAIN} presets")), "{long}");
+        assert!(Preset::load(dir.join("c1.toml").to_str().unwrap()).is_ok());
+        std::fs::remove_dir_all(dir).unwrap();
     }
 }
