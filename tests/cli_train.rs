@@ -618,8 +618,31 @@ fn bench_prepare_writes_a_job_array_that_runs_and_status_counts_its_cells() {
     assert_eq!(counts, [(2, 0, 0), (0, 0, 2), (0, 0, 2), (0, 2, 0)], "{status}");
     let started: Vec<&serde_json::Value> = status["cells"].as_array().unwrap().iter().filter(|c| c["state"] == "started").collect();
     assert!(started.iter().all(|c| c["checkpoint_step"] == 200 && c["cell"]["agent"] == "gcivl"), "{started:?}");
+    // Its training is done: the last logged update is the preset's last, nothing of it left.
+    let progress = &started[0]["progress"];
+    assert!(progress["step"] == 200 && progress["train_steps"] == 200 && progress["seconds_left"] == 0.0, "{progress}");
+    assert!(progress["steps_per_second"].as_f64().unwrap() > 0.0, "{progress}");
     let text = String::from_utf8_lossy(&waymark(&tmp.0, &["bench", "status", out_s]).stdout).into_owned();
     assert!(text.contains("2 cells done, 2 started, 4 missing of 8"), "{text}");
+    assert!(text.contains("(shard 3): trained all 200 updates, evaluation left; checkpoint at step 200"), "{text}");
+    // Midway (its log cut back to update 100): the rest at the last interval's speed.
+    let metrics = run.join("metrics.jsonl");
+    let rows = std::fs::read_to_string(&metrics).unwrap();
+    let kept: String = rows
+        .lines()
+        .filter(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["step"].as_u64().unwrap() <= 100)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&metrics, kept).unwrap();
+    let status = json(&waymark(&tmp.0, &["bench", "status", out_s, "--shards", "4", "--json"]));
+    let progress = &status["cells"].as_array().unwrap().iter().find(|c| c["state"] == "started").unwrap()["progress"];
+    let speed = progress["steps_per_second"].as_f64().unwrap();
+    assert!(progress["step"] == 100 && (progress["seconds_left"].as_f64().unwrap() - 100.0 / speed).abs() < 1e-9, "{progress}");
+    let text = String::from_utf8_lossy(&waymark(&tmp.0, &["bench", "status", out_s]).stdout).into_owned();
+    assert!(
+        text.contains(&format!("(shard 3): update 100 of 200 (50%) at {speed:.0} steps/s, about {:.0} s of training left;", 100.0 / speed)),
+        "{text}"
+    );
     // Each shard names the runs it trains, so one run can be started by its shard.
     assert!(text.contains("shard 1/4: 0 done, 0 started, 2 missing: gcbc__pointmaze-medium-navigate-v0__seed1\n"), "{text}");
     assert_eq!(status["shards"][3]["runs"], serde_json::json!(["gcivl__pointmaze-medium-navigate-v0__seed1"]), "{status}");

@@ -160,9 +160,26 @@ fn print_status(dir: &Path, shards: Option<usize>, json: bool) -> Result<()> {
         println!("  shard {}: {} done, {} started, {} missing: {}", shard.shard, shard.done, shard.started, shard.missing, shard.runs.join(", "));
     }
     for c in &report.cells {
-        if let CellState::Started { checkpoint_step, last_write_seconds_ago } = &c.state {
+        if let CellState::Started { checkpoint_step, last_write_seconds_ago, progress } = &c.state {
             let ago = last_write_seconds_ago.map_or("unknown".to_string(), |s| format!("{s:.0} s ago"));
-            println!("  started: {} (shard {}): checkpoint at step {checkpoint_step}, last written {ago}", c.cell, c.shard);
+            let trained = match progress {
+                // Before its first logging interval (a QPHIL run fits its tokenizer and planner first).
+                None => "no update logged yet; ".to_string(),
+                Some(p) if p.step >= p.train_steps => format!("trained all {} updates, evaluation left; ", p.train_steps),
+                Some(p) => {
+                    let left = p.seconds_left.map_or("time left unknown".to_string(), |s| {
+                        if s < 90.0 { format!("about {s:.0} s of training left") } else { format!("about {:.0} min of training left", s / 60.0) }
+                    });
+                    format!(
+                        "update {} of {} ({}%) at {:.0} steps/s, {left}; ",
+                        p.step,
+                        p.train_steps,
+                        100 * p.step / p.train_steps.max(1),
+                        p.steps_per_second
+                    )
+                }
+            };
+            println!("  started: {} (shard {}): {trained}checkpoint at step {checkpoint_step}, last written {ago}", c.cell, c.shard);
         }
     }
     Ok(())

@@ -12,7 +12,8 @@ use waymark_learn::Preset;
 use waymark_registry::Registry;
 
 use super::*;
-use crate::run::{checkpoints, preset_dataset};
+use crate::run::{RunFile, checkpoints, preset_dataset, read_metrics};
+use crate::train::TRAIN_SPLIT;
 
 /// The most shards `status` deals a plan to.
 pub const MAX_SHARDS: usize = 100_000;
@@ -117,11 +118,37 @@ pub fn prepare(plan: &Plan, out: &Path, registry: &Registry, job: &JobOptions) -
 pub enum CellState {
     /// Its result file is written.
     Done,
-    /// Its run has started: the last checkpoint's step (0 before the first) and how long ago
-    /// the run directory was last written (a running task writes every logging interval).
-    Started { checkpoint_step: u64, last_write_seconds_ago: Option<f64> },
+    /// Its run has started: the last checkpoint's step (0 before the first), how long ago
+    /// the run directory was last written (a running task writes every logging interval) and
+    /// how far its training got (`None` before its first logged interval).
+    Started { checkpoint_step: u64, last_write_seconds_ago: Option<f64>, progress: Option<TrainingProgress> },
     /// Nothing of it exists yet.
     Missing,
+}
+
+/// How far a started run's training got, from its `run.json` and `metrics.jsonl`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrainingProgress {
+    /// The last logged update (the step of the metrics' last `train` row).
+    pub step: u64,
+    /// The updates its preset asks for.
+    pub train_steps: u64,
+    /// Updates per second over that last logging interval.
+    pub steps_per_second: f64,
+    /// What is left of the training at that speed (the evaluations after it not counted):
+    /// `(train_steps - step) / steps_per_second`, `None` at a speed of 0.
+    pub seconds_left: Option<f64>,
+}
+
+/// A started run's [`TrainingProgress`]; `None` before its first logged interval or when its
+/// files cannot be read (the run itself then fails with the reason).
+fn training_progress(run: &Path) -> Option<TrainingProgress> {
+    let train_steps = RunFile::load(run).ok()?.preset.train_steps;
+    let rows = read_metrics(&run.join("metrics.jsonl")).ok()?;
+    let last = rows.iter().rev().find(|r| r.split == TRAIN_SPLIT)?;
+    let steps_per_second = last.metrics.get("steps_per_second").copied().filter(|v| v.is_finite() && *v >= 0.0)?;
+    let seconds_left = (steps_per_second > 0.0).then(|| train_steps.saturating_sub(last.step) as f64 / steps_per_second);
+    Some(TrainingProgress { step: last.step, train_steps, steps_per_second, seconds_left })
 }
 
 /// One cell and its state.
@@ -190,7 +217,7 @@ pub fn status(dir: &Path, shards: usize) -> Result<BenchStatus> {
                 count.started += 1;
                 let checkpoint_step = checkpoints(&run)?.last().copied().unwrap_or(0);
                 let ago = last_write(&run).and_then(|t| t.elapsed().ok()).map(|d| d.as_secs_f64());
-                CellState::Started { checkpoint_step, last_write_seconds_ago: ago }
+                CellState::Started { checkpoint_step, last_write_seconds_ago: ago, progress: training_progress(&run) }
             } else {
                 count.missing += 1;
                 CellState::Missing
