@@ -354,3 +354,40 @@ fn results_presets_load_and_apply_to_qphil() {
     }
     assert!(loaded >= 2, "{loaded} presets in {}", dir.display());
 }
+
+/// The ablation of issue 20: pi_landmark trained on targets up to 3 landmarks ahead trains on
+/// other targets than the paper's next-landmark rule (other losses from the same seed and
+/// batches), and a lookahead out of range is refused when the agent is built.
+#[test]
+fn qphil_landmark_targets_further_ahead_change_what_pi_landmark_learns() {
+    let data = circle_data();
+    let maze = waymark_learn::MazeFacts { free_cells: 4, extent: [2.0, 2.0] };
+    let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0, maze: Some(maze) };
+    let with_ahead = |ahead: usize| {
+        let mut json = serde_json::to_value(small_config("qphil")).unwrap();
+        json["landmark"]["landmarks_ahead"] = serde_json::json!(ahead);
+        config_from_json(json).unwrap()
+    };
+    let landmark_losses = |ahead: usize| -> Vec<f64> {
+        let config = with_ahead(ahead);
+        let mut agent = config.build(&ctx).unwrap();
+        agent.prepare(&data, None, 5, &|_| {}).unwrap();
+        let sampler = GoalSampler::new(&data, config.sampler()).unwrap();
+        let (mut rng, mut batch) = (rng_from_seed(1), GoalBatch::default());
+        (0..20)
+            .map(|_| {
+                sampler.sample(128, &mut rng, &mut batch);
+                let metrics: HashMap<String, f64> = agent.update(&batch).unwrap().into_iter().collect();
+                metrics["landmark/value/loss"]
+            })
+            .collect()
+    };
+    let (one, three) = (landmark_losses(1), landmark_losses(3));
+    assert!(one.iter().chain(&three).all(|v| v.is_finite()));
+    assert_eq!(one, landmark_losses(1), "one landmark ahead is deterministic");
+    assert_ne!(one, three);
+    for ahead in [0, waymark_agents::qphil::agent::MAX_LANDMARKS_AHEAD + 1] {
+        let err = with_ahead(ahead).build(&ctx).err().unwrap().to_string();
+        assert!(err.contains("landmarks_ahead must be 1 to"), "{err}");
+    }
+}

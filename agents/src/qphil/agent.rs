@@ -9,6 +9,8 @@
 //! - `pi_landmark` is the same learner on landmark-relabelled transitions: each row's target
 //!   is the next different landmark of its trajectory w.p. `p_next_landmark` (0.8), else its
 //!   own landmark; reward `0` when the row's state is in the target landmark, `-1` otherwise.
+//!   With `landmarks_ahead = k > 1` (an ablation, not the paper's) the target is one of the
+//!   next `k` landmarks, uniformly, so pi_landmark also learns to head for a plan that skips.
 //!
 //! How a landmark conditions `pi_landmark` and its value: by its decoded position, the world xy
 //! the tokenizer's decoder gives its code. It names the landmark uniquely, means the same to
@@ -53,7 +55,15 @@ pub struct LandmarkPolicyConfig {
     pub discount: f64,
     /// Probability that a row's target is the next landmark rather than its own (0.8).
     pub p_next_landmark: f64,
+    /// How many landmarks ahead a target may lie: 1 (the paper) takes the next one; `k` draws
+    /// one of the next `k` along the trajectory uniformly (issue 20's ablation, at most
+    /// [`MAX_LANDMARKS_AHEAD`]).
+    pub landmarks_ahead: usize,
 }
+
+/// The most landmarks ahead a target may lie (`landmarks_ahead`): the row table is this many
+/// times the dataset's rows.
+pub const MAX_LANDMARKS_AHEAD: usize = 8;
 
 impl Default for LandmarkPolicyConfig {
     fn default() -> LandmarkPolicyConfig {
@@ -64,6 +74,7 @@ impl Default for LandmarkPolicyConfig {
             temperature: 3.0,
             discount: 0.995,
             p_next_landmark: 0.8,
+            landmarks_ahead: 1,
         }
     }
 }
@@ -206,6 +217,10 @@ pub struct Qphil {
     episodes: BTreeMap<usize, PlanFollower>,
 }
 
+/// Separates the coins that pick how far ahead a target lies from those that pick whether it
+/// is ahead.
+const AHEAD_STREAM: u64 = 0xA4EA_D000_0000_0001;
+
 /// A uniform number in [0, 1) from a counter (splitmix64), so the relabelling coins need no
 /// RNG state in checkpoints: a resumed run draws the same coins.
 fn coin(seed: u64, update: u64, row: usize) -> f64 {
@@ -216,25 +231,33 @@ fn coin(seed: u64, update: u64, row: usize) -> f64 {
     (z >> 11) as f64 / (1u64 << 53) as f64
 }
 
-/// Per dataset row: its landmark and the next different one of its trajectory.
+/// Per dataset row: its landmark and the next `ahead` landmarks of its trajectory
+/// (`next[row * ahead + j]` is the one `j + 1` ahead).
 #[derive(Clone, Debug, Default)]
 struct RowLandmarks {
     own: Vec<Token>,
     next: Vec<Token>,
+    ahead: usize,
 }
 
-/// For each row, the next landmark different from its own along its trajectory (its own when
-/// the trajectory never leaves it).
-pub fn next_landmarks(tokens: &[Token], trajectories: impl IntoIterator<Item = std::ops::Range<usize>>) -> Vec<Token> {
-    let mut next = tokens.to_vec();
+/// For each row, the next `ahead` landmarks along its trajectory, each the landmark the
+/// trajectory enters at its next change of landmark, row-major (`ahead` per row). Where the
+/// trajectory changes landmark fewer times, the last one it reaches repeats (its own when it
+/// never leaves it).
+pub fn next_landmarks(tokens: &[Token], trajectories: impl IntoIterator<Item = std::ops::Range<usize>>, ahead: usize) -> Vec<Token> {
+    let mut next = vec![0; tokens.len() * ahead];
     for range in trajectories {
-        let mut upcoming: Option<Token> = None;
+        // The landmarks entered after row i, nearest first, kept `ahead` deep.
+        let mut upcoming: std::collections::VecDeque<Token> = std::collections::VecDeque::with_capacity(ahead + 1);
         let end = range.end;
         for i in range.rev() {
             if i + 1 < end && tokens[i + 1] != tokens[i] {
-                upcoming = Some(tokens[i + 1]);
+                upcoming.push_front(tokens[i + 1]);
+                upcoming.truncate(ahead);
             }
-            next[i] = upcoming.unwrap_or(tokens[i]);
+            for j in 0..ahead {
+                next[i * ahead + j] = upcoming.get(j).or(upcoming.back()).copied().unwrap_or(tokens[i]);
+            }
         }
     }
     next
@@ -260,6 +283,13 @@ impl Qphil {
             config.tokenizer.resolve_for_maze(maze.free_cells, maze.extent);
         }
         let (k, _) = config.tokenizer.resolved().map_err(AgentError::Invalid)?;
+        let l = &config.landmark;
+        if !(1..=MAX_LANDMARKS_AHEAD).contains(&l.landmarks_ahead) || !(0.0..=1.0).contains(&l.p_next_landmark) {
+            return Err(AgentError::Invalid(format!(
+                "landmark.landmarks_ahead must be 1 to {MAX_LANDMARKS_AHEAD} and landmark.p_next_landmark in [0, 1], not {} and {}",
+                l.landmarks_ahead, l.p_next_landmark
+            )));
+        }
         let mut rng = rng_from_seed(ctx.seed);
         // Placeholder codes: `prepare` restarts the tokenizer from the data, `load_state` from a
         // checkpoint.
@@ -380,8 +410,9 @@ impl Qphil {
     /// The landmarks of every row of `data`, whose positions are `xy`.
     fn row_landmarks(&self, data: &Dataset, xy: &[f32]) -> Result<RowLandmarks, AgentError> {
         let own = self.tokenizer.tokens(xy)?;
-        let next = next_landmarks(&own, data.trajectories());
-        Ok(RowLandmarks { own, next })
+        let ahead = self.config.landmark.landmarks_ahead;
+        let next = next_landmarks(&own, data.trajectories(), ahead);
+        Ok(RowLandmarks { own, next, ahead })
     }
 
     /// The relabelled landmark transitions of `batch`, drawn from the dataset whose rows are
@@ -392,7 +423,13 @@ impl Qphil {
         for (k, &row) in batch.rows.iter().enumerate() {
             let row = row as usize;
             let own = *rows.own.get(row).ok_or_else(|| AgentError::Invalid(format!("batch row {row} is not a row of the prepared dataset")))?;
-            let target = if coin(self.seed, self.updates, k) < self.config.landmark.p_next_landmark { rows.next[row] } else { own };
+            let target = if coin(self.seed, self.updates, k) < self.config.landmark.p_next_landmark {
+                // One landmark ahead takes no second coin, so its runs keep their bits.
+                let j = if rows.ahead == 1 { 0 } else { (coin(self.seed ^ AHEAD_STREAM, self.updates, k) * rows.ahead as f64) as usize };
+                rows.next[row * rows.ahead + j.min(rows.ahead - 1)]
+            } else {
+                own
+            };
             goals.extend_from_slice(&self.landmark_xy[target as usize]);
             let success = f32::from(u8::from(own == target));
             rewards.push(success - 1.0);
@@ -699,7 +736,12 @@ mod tests {
     #[test]
     fn next_landmarks_look_ahead_within_each_trajectory() {
         let tokens = [1, 1, 2, 2, 3, 5, 5, 6];
-        assert_eq!(next_landmarks(&tokens, [0..5, 5..8]), vec![2, 2, 3, 3, 3, 6, 6, 6]);
+        assert_eq!(next_landmarks(&tokens, [0..5, 5..8], 1), vec![2, 2, 3, 3, 3, 6, 6, 6]);
+        // Two ahead: the second change, or the last landmark reached when there is none.
+        let tokens = [1, 2, 1, 3, 3, 4];
+        let two = next_landmarks(&tokens, std::iter::once(0..6), 2);
+        assert_eq!(two.chunks(2).collect::<Vec<_>>(), [[2, 1], [1, 3], [3, 4], [4, 4], [4, 4], [4, 4]]);
+        assert_eq!(next_landmarks(&[7, 7], std::iter::once(0..2), 3), vec![7; 6]);
     }
 
     #[test]
