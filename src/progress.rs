@@ -108,7 +108,14 @@ impl Lines {
         let rate = (done - self.first.min(done)) as f64 / seconds.max(1e-9);
         let percent = (100 * done).checked_div(self.total).unwrap_or(100);
         let left = if rate > 0.0 { self.total.saturating_sub(done) as f64 / rate } else { f64::INFINITY };
-        let left = if left.is_finite() { format!("{} min {} s left", left as u64 / 60, left as u64 % 60) } else { "time left unknown".into() };
+        let left = if left.is_finite() { format!("{} left", minutes_and_seconds(left)) } else { "time left unknown".into() };
         format!("{}: {done}/{} {} ({percent}%), {rate:.0} {}/s, {left}", self.label, self.total, self.unit, self.unit)
     }
+}
+
+/// `seconds` as `10 min 23 s` (whole seconds), as the progress lines and `bench status` say
+/// how long is left.
+pub fn minutes_and_seconds(seconds: f64) -> String {
+    let whole = seconds as u64;
+    format!("{} min {} s", whole / 60, whole % 60)
 }

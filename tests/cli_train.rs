@@ -640,7 +640,7 @@ fn bench_prepare_writes_a_job_array_that_runs_and_status_counts_its_cells() {
     assert!(progress["step"] == 100 && (progress["seconds_left"].as_f64().unwrap() - 100.0 / speed).abs() < 1e-9, "{progress}");
     let text = String::from_utf8_lossy(&waymark(&tmp.0, &["bench", "status", out_s]).stdout).into_owned();
     assert!(
-        text.contains(&format!("(shard 3): update 100 of 200 (50%) at {speed:.0} steps/s, about {:.0} s of training left;", 100.0 / speed)),
+        text.contains(&format!("(shard 3): update 100 of 200 (50%) at {speed:.0} steps/s, 0 min {} s of training left;", (100.0 / speed) as u64)),
         "{text}"
     );
     // Each shard names the runs it trains, so one run can be started by its shard.

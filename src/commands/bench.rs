@@ -13,6 +13,7 @@ use waymark::matrix::{
     BenchOptions, CellState, JobOptions, Plan, Setting, Shard, Table, merge, parse_list, parse_seeds, prepare, run_bench, run_count, status,
     write_table,
 };
+use waymark::progress::minutes_and_seconds;
 use waymark_registry::Registry;
 
 #[derive(Args)]
@@ -167,9 +168,7 @@ fn print_status(dir: &Path, shards: Option<usize>, json: bool) -> Result<()> {
                 None => "no update logged yet; ".to_string(),
                 Some(p) if p.step >= p.train_steps => format!("trained all {} updates, evaluation left; ", p.train_steps),
                 Some(p) => {
-                    let left = p.seconds_left.map_or("time left unknown".to_string(), |s| {
-                        if s < 90.0 { format!("about {s:.0} s of training left") } else { format!("about {:.0} min of training left", s / 60.0) }
-                    });
+                    let left = p.seconds_left.map_or("time left unknown".to_string(), |s| format!("{} of training left", minutes_and_seconds(s)));
                     format!(
                         "update {} of {} ({}%) at {:.0} steps/s, {left}; ",
                         p.step,

@@ -151,6 +151,13 @@ fn training_progress(run: &Path) -> Option<TrainingProgress> {
     Some(TrainingProgress { step: last.step, train_steps, steps_per_second, seconds_left })
 }
 
+/// The state of a started run: its last checkpoint, last write and training progress.
+fn started_state(run: &Path) -> Result<CellState> {
+    let checkpoint_step = checkpoints(run)?.last().copied().unwrap_or(0);
+    let ago = last_write(run).and_then(|t| t.elapsed().ok()).map(|d| d.as_secs_f64());
+    Ok(CellState::Started { checkpoint_step, last_write_seconds_ago: ago, progress: training_progress(run) })
+}
+
 /// One cell and its state.
 #[derive(Clone, Debug, Serialize)]
 pub struct CellStatus {
@@ -203,11 +210,15 @@ pub fn status(dir: &Path, shards: usize) -> Result<BenchStatus> {
     for index in 0..shards {
         let shard = Shard::new(index, shards)?;
         let mut count = ShardStatus { shard: shard.to_string(), ..ShardStatus::default() };
+        // The current run's state once read: its cells (an env and its EVAL@TRAIN envs) share
+        // one run directory.
+        let mut run_state: Option<CellState> = None;
         for cell in plan.shard_cells(shard) {
             // `shard_cells` keeps a run's cells together, so a new name starts a new run.
             let name = cell.run_name();
             if count.runs.last() != Some(&name) {
                 count.runs.push(name);
+                run_state = None;
             }
             let run = cell.run_dir(dir);
             let state = if is_finished(dir, &cell, &plan.preset)? {
@@ -215,9 +226,10 @@ pub fn status(dir: &Path, shards: usize) -> Result<BenchStatus> {
                 CellState::Done
             } else if run.join("run.json").is_file() {
                 count.started += 1;
-                let checkpoint_step = checkpoints(&run)?.last().copied().unwrap_or(0);
-                let ago = last_write(&run).and_then(|t| t.elapsed().ok()).map(|d| d.as_secs_f64());
-                CellState::Started { checkpoint_step, last_write_seconds_ago: ago, progress: training_progress(&run) }
+                if run_state.is_none() {
+                    run_state = Some(started_state(&run)?);
+                }
+                run_state.clone().expect("read above")
             } else {
                 count.missing += 1;
                 CellState::Missing
