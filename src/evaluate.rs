@@ -7,7 +7,7 @@
 //! episodes in one batched forward pass per step.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, ensure};
@@ -83,6 +83,31 @@ pub struct EvalReport {
     pub failed: Outcome,
     /// The first [`PATHS_KEPT`] episodes' paths, compact, for reports to draw.
     pub paths: Vec<EpisodePath>,
+}
+
+/// What readers take back from a written [`EvalReport`] file (see [`report_file`]): the
+/// numbers, not the events.
+#[derive(Debug, Deserialize)]
+pub struct SavedReport {
+    pub env: String,
+    pub checkpoint_step: u64,
+    pub episodes: usize,
+    pub successes: usize,
+    pub success_rate: f64,
+    pub per_task_success: Vec<f64>,
+    pub mean_final_distance: f64,
+    pub seconds: f64,
+    /// Empty in reports written before paths were kept.
+    #[serde(default)]
+    pub paths: Vec<EpisodePath>,
+}
+
+impl SavedReport {
+    /// Reads the report file at `path`; `hint` says what to do when it is missing.
+    pub fn load(path: &Path, hint: &str) -> Result<SavedReport> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}: {hint}", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("reading {}", path.display()))
+    }
 }
 
 /// Episodes whose paths an [`EvalReport`] keeps: enough to see how a policy moves, small

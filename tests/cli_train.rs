@@ -274,6 +274,27 @@ fn sharded_bench_skips_finished_cells_and_merges_the_table() {
     assert!(table.contains("3/3 cells finished") && !table.contains("(2/3)"), "all three seeds are in: {table}");
     let csv = std::fs::read_to_string(out.join("table.csv")).unwrap();
     assert!(csv.lines().nth(1).unwrap().starts_with("antmaze-medium-diverse-v0,gcbc,3,"), "{csv}");
+    // Each cell keeps its final evaluation's distance left, and the table its mean over seeds.
+    assert!(table.contains("Mean distance (m) from the robot to the goal"), "{table}");
+    let cell_file = out.join("cells/gcbc__antmaze-medium-diverse-v0__seed1.json");
+    let cell: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&cell_file).unwrap()).unwrap();
+    let eval: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("runs/gcbc__antmaze-medium-diverse-v0__seed1/eval.json")).unwrap()).unwrap();
+    assert_eq!(cell["mean_final_distance"], eval["mean_final_distance"]);
+    // A cell from before distances were kept: the table has no final distance for gcbc (so no
+    // distance table) until `merge --fill-distances` reads the cell's back from its run, the
+    // very same number.
+    let mut old = cell.clone();
+    old.as_object_mut().unwrap().remove("mean_final_distance");
+    std::fs::write(&cell_file, serde_json::to_string_pretty(&old).unwrap()).unwrap();
+    assert!(waymark(&tmp.0, &["bench", "merge", out_s]).status.success());
+    let table = std::fs::read_to_string(out.join("table.md")).unwrap();
+    assert!(!table.contains("Mean distance"), "{table}");
+    let filled = waymark(&tmp.0, &["bench", "merge", out_s, "--fill-distances"]);
+    assert!(String::from_utf8_lossy(&filled.stdout).contains("1 cell given the final distance"), "{}", String::from_utf8_lossy(&filled.stderr));
+    let back: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&cell_file).unwrap()).unwrap();
+    assert_eq!(back, cell);
+    assert!(std::fs::read_to_string(out.join("table.md")).unwrap().contains("Mean distance (m)"));
     // `--jobs 2`: the same matrix as two child processes of one thread each, into one dir,
     // with the table written at the end; every run ends bit-identical to the sharded one.
     let jobs = tmp.0.join("bench-jobs");

@@ -103,6 +103,7 @@ fn a_bench_report_renders_every_chart_in_a_real_browser() {
     assert_eq!(count(&dom, "cell"), 26);
     assert_eq!(count(&dom, "path"), 2 * 6, "the first seed's six episodes per agent");
     assert!(dom.contains("<table class=\"results\">") && dom.contains("<th>pointmaze-medium-navigate-v0</th>"));
+    assert!(dom.contains("<h3>Distance left to the goal</h3>"), "the cells keep their final distances");
     // The whole page as a picture (looked at by hand: the README's report section), and every chart as a
     // PNG, none blank.
     let shot = tmp.0.join("report.png");

@@ -10,8 +10,8 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 
 use waymark::matrix::{
-    BenchOptions, CellState, JobOptions, Plan, Setting, Shard, Table, merge, parse_list, parse_seeds, prepare, run_bench, run_count, status,
-    write_table,
+    BenchOptions, CellState, JobOptions, Plan, Setting, Shard, Table, fill_distances, load_table, merge, parse_list, parse_seeds, prepare, run_bench,
+    run_count, status, write_table,
 };
 use waymark::progress::minutes_and_seconds;
 use waymark_registry::Registry;
@@ -35,6 +35,10 @@ pub enum BenchCommand {
         /// Where the merged cells and table go (default: the first dir).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Give merged cells written before cells kept the final evaluation's mean distance
+        /// to the goal that distance, read from their run directories' evaluation reports.
+        #[arg(long)]
+        fill_distances: bool,
     },
     /// Save the plan, collect each of its datasets once, and write `OUT/bench.sbatch`: a Slurm
     /// job array of one task per training run.
@@ -115,9 +119,15 @@ pub struct BenchRunArgs {
 pub fn run(args: BenchArgs, registry: &Registry, maze_files: &[PathBuf]) -> Result<()> {
     let exe = std::env::current_exe().context("locating the waymark binary")?;
     match args.command {
-        Some(BenchCommand::Merge { dirs, out }) => {
+        Some(BenchCommand::Merge { dirs, out, fill_distances: fill }) => {
             let out = out.unwrap_or_else(|| dirs[0].clone());
-            return write_and_print(&out, &merge(&dirs, &out)?);
+            let mut table = merge(&dirs, &out)?;
+            if fill {
+                let filled = fill_distances(&out)?;
+                println!("{filled} cell{} given the final distance of their runs' evaluation", if filled == 1 { "" } else { "s" });
+                table = load_table(&out)?;
+            }
+            return write_and_print(&out, &table);
         }
         Some(BenchCommand::Prepare { plan, cpus_per_task, time }) => {
             let (plan, out) = plan.plan("waymark bench prepare")?;

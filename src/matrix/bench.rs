@@ -101,6 +101,7 @@ fn run_cells(opts: &BenchOptions, registry: &Registry, log: &dyn Fn(&str)) -> Re
             success_rate: report.success_rate,
             per_task_success: report.per_task_success,
             episodes: report.episodes,
+            mean_final_distance: Some(report.mean_final_distance),
             train_steps: trained.steps as usize,
             // The run's own total: an EVAL@TRAIN cell, or a run resumed across sessions,
             // reports the training it rests on, not the seconds this bench spent loading it.

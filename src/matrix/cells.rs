@@ -26,6 +26,11 @@ pub struct CellResult {
     pub per_task_success: Vec<f64>,
     /// Number of evaluation episodes.
     pub episodes: usize,
+    /// Mean distance (m) from the robot to the goal at the end of the final evaluation's
+    /// episodes: what separates agents that all fail. `None` in cells written before it was
+    /// kept, until `bench merge --fill-distances` reads it from the cell's run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mean_final_distance: Option<f64>,
     /// Number of gradient steps trained.
     pub train_steps: usize,
     /// Wall-clock seconds of the run's training, summed over the sessions that trained it (as
@@ -67,8 +72,15 @@ impl CellResult {
         for (what, t) in [("training", self.train_seconds), ("evaluation", self.eval_seconds)] {
             ensure!(t.is_finite() && t >= 0.0, "cell {} has {what} time {t} s", self.cell());
         }
+        let distance = |d: f64| d.is_finite() && d >= 0.0;
+        if let Some(d) = self.mean_final_distance.filter(|&d| !distance(d)) {
+            bail!("cell {} has mean final distance {d} m, not a finite distance", self.cell());
+        }
         if let Some(p) = self.curve.iter().find(|p| !fraction(p.success_rate)) {
             bail!("cell {} has success rate {} at step {}, not in [0, 1]", self.cell(), p.success_rate, p.steps);
+        }
+        if let Some(p) = self.curve.iter().find(|p| !distance(p.mean_final_distance)) {
+            bail!("cell {} has mean final distance {} m at step {}, not a finite distance", self.cell(), p.mean_final_distance, p.steps);
         }
         for path in &self.paths {
             let finite = path.goal_xy.iter().all(|v| v.is_finite()) && path.xy.iter().flatten().all(|v| v.is_finite());
@@ -199,4 +211,58 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Table> {
     }
     let results: Vec<CellResult> = merged.into_values().map(|(_, r)| r).collect();
     Table::new(&plan, &results)
+}
+
+/// Gives every cell in `dir/cells/` without a mean final distance (cells written before cells
+/// kept it) the one its final evaluation measured, read from the report that evaluation wrote
+/// into the cell's run directory ([`crate::evaluate::report_file`]), and rewrites those cells;
+/// returns how many it filled. Errors, before rewriting any, when a run or its report is gone or
+/// the report is not the cell's evaluation (another env, checkpoint, episode count or success
+/// count): a distance is only taken from the very evaluation the cell's success came from.
+pub fn fill_distances(dir: &Path) -> Result<usize> {
+    let mut filled = Vec::new();
+    for (path, mut result) in read_cells(dir)? {
+        if result.mean_final_distance.is_some() {
+            continue;
+        }
+        let distance = final_distance_from_run(&result).with_context(|| format!("filling the distance of {}", path.display()))?;
+        result.mean_final_distance = Some(distance);
+        filled.push(result);
+    }
+    for result in &filled {
+        write_cell(dir, result)?;
+    }
+    Ok(filled.len())
+}
+
+/// The mean final distance of the evaluation behind `result`, from its run's report file.
+fn final_distance_from_run(result: &CellResult) -> Result<f64> {
+    let cell = result.cell();
+    let file = crate::evaluate::report_file(&crate::evaluate::ReportKey {
+        run_env: cell.train_env(),
+        env: cell.eval_env(),
+        overridden: false,
+        episodes: None,
+        seed: 0,
+        temperature: 0.0,
+        checkpoint: None,
+    });
+    let path = Path::new(&result.run_dir).join(file);
+    let report = crate::evaluate::SavedReport::load(&path, "the cell's run directory is gone or was moved")?;
+    let successes = (result.success_rate * result.episodes as f64).round() as usize;
+    ensure!(
+        report.env == cell.eval_env()
+            && report.checkpoint_step == result.train_steps as u64
+            && report.episodes == result.episodes
+            && report.successes == successes,
+        "{} is not the evaluation of {cell}: it has {} of {} episodes on {} at step {}, the cell {successes} of {} at step {}",
+        path.display(),
+        report.successes,
+        report.episodes,
+        report.env,
+        report.checkpoint_step,
+        result.episodes,
+        result.train_steps
+    );
+    Ok(report.mean_final_distance)
 }

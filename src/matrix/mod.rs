@@ -135,6 +135,7 @@ mod tests {
             success_rate,
             per_task_success: vec![success_rate],
             episodes: 10,
+            mean_final_distance: None,
             train_steps: 1000,
             train_seconds: 12.5,
             eval_seconds: 3.25,
@@ -368,11 +369,11 @@ mod tests {
         let t = small_table();
         let csv = t.to_csv();
         let lines: Vec<&str> = csv.lines().collect();
-        assert_eq!(lines[0], "env,agent,n,mean,std,ci95_low,ci95_high,seeds");
+        assert_eq!(lines[0], "env,agent,n,mean,std,ci95_low,ci95_high,seeds,mean_final_distance");
         assert_eq!(lines.len(), 5);
         assert!(lines[1].starts_with("antmaze-medium-diverse-v0,gcbc,3,"));
-        assert!(lines[1].ends_with(",0 1 2"));
-        assert_eq!(lines[4], "antmaze-large-diverse-v0,hiql,0,,,,,");
+        assert!(lines[1].ends_with(",0 1 2,"), "no distances recorded: {}", lines[1]);
+        assert_eq!(lines[4], "antmaze-large-diverse-v0,hiql,0,,,,,,");
         let fields: Vec<&str> = lines[2].split(',').collect();
         assert_eq!(fields[..3], ["antmaze-medium-diverse-v0", "hiql", "2"]);
         assert!((fields[3].parse::<f64>().unwrap() - 85.0).abs() < 1e-9);
@@ -477,6 +478,85 @@ mod tests {
         let table = Table::new(&p, &[]).unwrap();
         assert_eq!(table.agents, columns.iter().map(|c| c.label.clone()).collect::<Vec<_>>());
         assert!(table.to_csv().lines().nth(1).unwrap().starts_with("antmaze-medium-v0,\"gcbc[optimizer.lr=0.001,sampler.discount=0.9]\",0,"));
+    }
+
+    /// `result` with a final distance and a curve point at 500 updates.
+    fn with_distances(mut r: CellResult, last: f64, at_500: f64) -> CellResult {
+        r.mean_final_distance = Some(last);
+        r.curve = vec![crate::train::CurvePoint { steps: 500, success_rate: r.success_rate / 2.0, episodes: 10, mean_final_distance: at_500 }];
+        r
+    }
+
+    #[test]
+    fn tables_give_the_mean_final_distance_where_every_seed_has_one() {
+        let p = plan(&["gcbc", "hiql"], &["m"], &[0, 1]);
+        let results = [
+            with_distances(result("gcbc", "m", 0, 0.0), 40.0, 50.0),
+            with_distances(result("gcbc", "m", 1, 0.0), 30.0, 44.0),
+            // hiql's seed 1 is a cell from before distances: no final distance for hiql.
+            with_distances(result("hiql", "m", 0, 0.1), 20.0, 25.0),
+            CellResult { mean_final_distance: None, ..with_distances(result("hiql", "m", 1, 0.1), 0.0, 27.0) },
+        ];
+        let t = Table::new(&p, &results).unwrap();
+        let gcbc = t.entry("m", "gcbc").unwrap();
+        assert_eq!((gcbc.distance, gcbc.curve[0].distance), (Some(35.0), Some(47.0)));
+        let hiql = t.entry("m", "hiql").unwrap();
+        assert_eq!((hiql.distance, hiql.curve[0].distance), (None, Some(26.0)));
+        assert!(t.has_distances());
+        let md = t.to_markdown();
+        let distance_table = &md[md.match_indices("| env |").nth(1).expect("a second table").0..];
+        assert!(distance_table.contains("| m | 500 | 47.0 | 26.0 |"), "{md}");
+        assert!(distance_table.contains("| m | 1000 (final) | 35.0 | – |"), "{md}");
+        // Both agents fail alike; the distance table is where gcbc's 0 % still differs from
+        // another 0 %. The CSV ends each line with it.
+        assert!(t.to_csv().lines().nth(1).unwrap().ends_with(",0 1,35"), "{}", t.to_csv());
+        let back: Table = serde_json::from_str(&t.to_json().unwrap()).unwrap();
+        assert_eq!(back, t);
+        // A table without any distance has no distance table.
+        assert!(!small_table().has_distances() && !small_table().to_markdown().contains("Mean distance"));
+        // A cell with an impossible distance is never written.
+        let dir = TempDir::new("distance");
+        let e = err(write_cell(&dir.0, &with_distances(result("a", "m", 0, 0.5), f64::NAN, 1.0)));
+        assert!(e.contains("not a finite distance"), "{e}");
+        let e = err(write_cell(&dir.0, &with_distances(result("a", "m", 0, 0.5), 1.0, -2.0)));
+        assert!(e.contains("at step 500"), "{e}");
+    }
+
+    #[test]
+    fn fill_distances_reads_only_the_evaluation_the_cell_came_from() {
+        let dir = TempDir::new("fill");
+        let run = dir.0.join("runs").join("gcbc__l__seed0");
+        std::fs::create_dir_all(&run).unwrap();
+        // The own-env cell and the EVAL@TRAIN cell of one run read two reports of that run.
+        let own = CellResult { run_dir: run.display().to_string(), ..result("gcbc", "l", 0, 0.3) };
+        let other = CellResult { env: "r@l".into(), ..own.clone() };
+        let report = |env: &str, successes: usize, distance: f64| {
+            serde_json::json!({"env": env, "checkpoint_step": 1000, "episodes": 10, "successes": successes, "success_rate": successes as f64 / 10.0,
+                "per_task_success": [0.3], "mean_final_distance": distance, "seconds": 1.0})
+            .to_string()
+        };
+        std::fs::write(run.join("eval.json"), report("l", 3, 12.5)).unwrap();
+        std::fs::write(run.join("eval@r.json"), report("r", 3, 30.0)).unwrap();
+        write_cell(&dir.0, &own).unwrap();
+        write_cell(&dir.0, &other).unwrap();
+        assert_eq!(fill_distances(&dir.0).unwrap(), 2);
+        let distances: Vec<Option<f64>> = read_cells(&dir.0).unwrap().into_iter().map(|(_, r)| r.mean_final_distance).collect();
+        assert_eq!(distances, vec![Some(12.5), Some(30.0)]);
+        // Filled cells are left alone: the reports may go now.
+        std::fs::remove_file(run.join("eval.json")).unwrap();
+        assert_eq!(fill_distances(&dir.0).unwrap(), 0);
+
+        // A report of another evaluation (here 4 successes, not the cell's 3) is refused, and
+        // so is a missing one; no cell is rewritten when one cannot be filled.
+        write_cell(&dir.0, &own).unwrap();
+        write_cell(&dir.0, &other).unwrap();
+        std::fs::write(run.join("eval@r.json"), report("r", 4, 30.0)).unwrap();
+        let e = err(fill_distances(&dir.0));
+        assert!(e.contains("missing") || e.contains("gone"), "{e}");
+        std::fs::write(run.join("eval.json"), report("l", 3, 12.5)).unwrap();
+        let e = err(fill_distances(&dir.0));
+        assert!(e.contains("is not the evaluation of gcbc on r@l seed 0") && e.contains("4 of 10"), "{e}");
+        assert!(read_cells(&dir.0).unwrap().iter().all(|(_, r)| r.mean_final_distance.is_none()));
     }
 
     #[test]

@@ -136,6 +136,10 @@ pub struct TableEntry {
     pub std: Option<f64>,
     /// 95% bootstrap interval of the mean over seeds and episodes ([`bootstrap_ci95`]).
     pub ci95: Option<[f64; 2]>,
+    /// Mean over the finished seeds of their mean final distance to the goal (m); `None` when
+    /// none finished or one lacks its distance ([`CellResult::mean_final_distance`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distance: Option<f64>,
     /// The finished seeds' success, in plan seed order.
     pub per_seed: Vec<SeedSuccess>,
     /// The learning curve: the same statistics at each of the table's [`Table::budgets`].
@@ -152,14 +156,24 @@ pub struct BudgetEntry {
     pub mean: Option<f64>,
     pub std: Option<f64>,
     pub ci95: Option<[f64; 2]>,
+    /// Mean final distance to the goal (m) over the seeds, as [`TableEntry::distance`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distance: Option<f64>,
 }
 
+/// One seed's evaluation at a budget: success in percent, episodes, mean final distance (m)
+/// when recorded.
+type SeedEval = (f64, usize, Option<f64>);
+
 impl BudgetEntry {
-    /// Statistics of `seeds` (success in percent, episodes) at `steps` updates.
-    fn of(steps: u64, seeds: &[(f64, usize)]) -> BudgetEntry {
+    /// Statistics of `seeds` at `steps` updates; the distance only when every seed has one.
+    fn of(steps: u64, seeds: &[SeedEval]) -> BudgetEntry {
         let values: Vec<f64> = seeds.iter().map(|s| s.0).collect();
         let stats = mean_std(&values);
-        BudgetEntry { steps, n: seeds.len(), mean: stats.map(|s| s.0), std: stats.map(|s| s.1), ci95: bootstrap_ci95(seeds) }
+        let distances: Option<Vec<f64>> = seeds.iter().map(|s| s.2).collect();
+        let distance = distances.and_then(|d| mean_std(&d)).map(|(mean, _)| mean);
+        let episodes: Vec<(f64, usize)> = seeds.iter().map(|s| (s.0, s.1)).collect();
+        BudgetEntry { steps, n: seeds.len(), mean: stats.map(|s| s.0), std: stats.map(|s| s.1), ci95: bootstrap_ci95(&episodes), distance }
     }
 
     /// As [`TableEntry::render`], with `planned` seeds planned.
@@ -250,14 +264,15 @@ impl Table {
                     plan.seeds.iter().filter_map(|&seed| by_cell.get(&Cell { agent: agent.clone(), env: env.clone(), seed }).copied()).collect();
                 let per_seed: Vec<SeedSuccess> =
                     results.iter().map(|r| SeedSuccess { seed: r.seed, success: 100.0 * r.success_rate, episodes: r.episodes }).collect();
-                let last = BudgetEntry::of(final_steps.unwrap_or(0), &per_seed.iter().map(|s| (s.success, s.episodes)).collect::<Vec<_>>());
+                let finals: Vec<SeedEval> = results.iter().map(|r| (100.0 * r.success_rate, r.episodes, r.mean_final_distance)).collect();
+                let last = BudgetEntry::of(final_steps.unwrap_or(0), &finals);
                 let curve = budgets
                     .iter()
                     .map(|&b| {
-                        let at: Vec<(f64, usize)> = results
+                        let at: Vec<SeedEval> = results
                             .iter()
                             .filter_map(|r| r.curve.iter().find(|p| p.steps == b))
-                            .map(|p| (100.0 * p.success_rate, p.episodes))
+                            .map(|p| (100.0 * p.success_rate, p.episodes, Some(p.mean_final_distance)))
                             .collect();
                         BudgetEntry::of(b, &at)
                     })
@@ -270,6 +285,7 @@ impl Table {
                     mean: last.mean,
                     std: last.std,
                     ci95: last.ci95,
+                    distance: last.distance,
                     per_seed,
                     curve,
                 });
@@ -306,6 +322,29 @@ impl Table {
     /// curves, the agents), then per env one row per budget and the final row, each cell an
     /// entry's rendering. The Markdown and HTML tables are both made from these rows.
     pub fn rows(&self) -> (Vec<String>, Vec<Vec<String>>) {
+        self.grid(TableEntry::render, |entry, point| point.render(entry.planned))
+    }
+
+    /// Whether any entry, at any budget, holds a mean final distance.
+    pub fn has_distances(&self) -> bool {
+        self.entries.iter().any(|e| e.distance.is_some() || e.curve.iter().any(|p| p.distance.is_some()))
+    }
+
+    /// The rows of the distance table, shaped as [`Table::rows`]: each cell the mean final
+    /// distance to the goal in metres, [`MISSING`] where it is not recorded. At the floor of a
+    /// hard maze, where every success rate is 0, this is what still ranks the agents.
+    pub fn distance_rows(&self) -> (Vec<String>, Vec<Vec<String>>) {
+        let metres = |d: Option<f64>| d.map_or(MISSING.to_string(), |d| format!("{d:.1}"));
+        self.grid(|entry| metres(entry.distance), |_, point| metres(point.distance))
+    }
+
+    /// The rows of [`Table::rows`], each final cell `final_text(entry)` and each budget's cell
+    /// `budget_text(entry, its point at that budget)`.
+    fn grid(
+        &self,
+        final_text: impl Fn(&TableEntry) -> String,
+        budget_text: impl Fn(&TableEntry, &BudgetEntry) -> String,
+    ) -> (Vec<String>, Vec<Vec<String>>) {
         let agents = self.agents.len();
         let mut header = vec!["env".to_string()];
         if !self.budgets.is_empty() {
@@ -315,13 +354,13 @@ impl Table {
         let mut rows = Vec::new();
         for (row, env) in self.envs.iter().enumerate() {
             let entries = &self.entries[row * agents..(row + 1) * agents];
-            let finals = entries.iter().map(TableEntry::render);
+            let finals = entries.iter().map(&final_text);
             if self.budgets.is_empty() {
                 rows.push(std::iter::once(env.clone()).chain(finals).collect());
                 continue;
             }
             for (k, budget) in self.budgets.iter().enumerate() {
-                let cells = entries.iter().map(|e| e.curve[k].render(e.planned));
+                let cells = entries.iter().map(|e| budget_text(e, &e.curve[k]));
                 rows.push([env.clone(), budget.to_string()].into_iter().chain(cells).collect());
             }
             let last = self.final_steps.map_or("final".to_string(), |s| format!("{s} (final)"));
@@ -343,29 +382,37 @@ impl Table {
         )
     }
 
+    /// What the numbers of the distance table are (Markdown).
+    pub fn distance_caption(&self) -> String {
+        format!(
+            "Mean distance (m) from the robot to the goal at the end of the evaluation's episodes, mean over the finished seeds; \
+             {MISSING}: not recorded (a cell written before cells kept it: `waymark bench merge DIR --fill-distances`)."
+        )
+    }
+
     /// The paper-style Markdown table, `| env | gcbc | hiql |`, then a caption line saying what
-    /// the numbers are.
+    /// the numbers are; then, when the cells hold distances, the distance table and its caption.
     pub fn to_markdown(&self) -> String {
-        let (header, rows) = self.rows();
-        let mut md = format!("| {} |\n|{}\n", header.join(" | "), "---|".repeat(header.len()));
-        for row in rows {
-            md.push_str(&format!("| {} |\n", row.join(" | ")));
+        let mut md = markdown_table(self.rows(), &self.caption());
+        if self.has_distances() {
+            md.push('\n');
+            md.push_str(&markdown_table(self.distance_rows(), &self.distance_caption()));
         }
-        md.push_str(&format!("\n{}\n", self.caption()));
         md
     }
 
     /// The table in long CSV format, one line per env × agent:
-    /// `env,agent,n,mean,std,ci95_low,ci95_high,seeds`, with the numbers in percent (empty when
-    /// no seed finished) and `seeds` the finished seeds separated by spaces.
+    /// `env,agent,n,mean,std,ci95_low,ci95_high,seeds,mean_final_distance`, with the success
+    /// numbers in percent (empty when no seed finished), `seeds` the finished seeds separated by
+    /// spaces and the distance in metres (empty when not recorded).
     pub fn to_csv(&self) -> String {
-        let mut csv = String::from("env,agent,n,mean,std,ci95_low,ci95_high,seeds\n");
+        let mut csv = String::from("env,agent,n,mean,std,ci95_low,ci95_high,seeds,mean_final_distance\n");
         let num = |x: Option<f64>| x.map(|x| x.to_string()).unwrap_or_default();
         for e in &self.entries {
             let seeds: Vec<String> = e.per_seed.iter().map(|s| s.seed.to_string()).collect();
             let (lo, hi) = (e.ci95.map(|c| c[0]), e.ci95.map(|c| c[1]));
             csv.push_str(&format!(
-                "{},{},{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{},{}\n",
                 e.env,
                 csv_field(&e.agent),
                 e.n,
@@ -373,7 +420,8 @@ impl Table {
                 num(e.std),
                 num(lo),
                 num(hi),
-                seeds.join(" ")
+                seeds.join(" "),
+                num(e.distance)
             ));
         }
         csv
@@ -385,6 +433,16 @@ impl Table {
         json.push('\n');
         Ok(json)
     }
+}
+
+/// A Markdown table of `header` and `rows`, then `caption` after a blank line.
+fn markdown_table((header, rows): (Vec<String>, Vec<Vec<String>>), caption: &str) -> String {
+    let mut md = format!("| {} |\n|{}\n", header.join(" | "), "---|".repeat(header.len()));
+    for row in rows {
+        md.push_str(&format!("| {} |\n", row.join(" | ")));
+    }
+    md.push_str(&format!("\n{caption}\n"));
+    md
 }
 
 /// A CSV field, quoted when it holds a comma or a quote (a sweep column's label

@@ -21,7 +21,7 @@ use anyhow::{Context, Result, bail};
 use waymark_envs::maze::MazeGrid;
 use waymark_registry::Registry;
 
-use crate::evaluate::EpisodePath;
+use crate::evaluate::SavedReport;
 use crate::matrix::{Cell, CellResult, Plan, Table, load_table, read_cells};
 use crate::run::{RunFile, read_metrics};
 use crate::train::TRAIN_SPLIT;
@@ -135,9 +135,7 @@ pub fn load(dir: &Path, registry: &Registry) -> Result<Report> {
 fn single_run(dir: &Path) -> Result<(Table, CellResult)> {
     let run = RunFile::load(dir)?;
     let eval_path = dir.join("eval.json");
-    let text =
-        std::fs::read_to_string(&eval_path).with_context(|| format!("reading {}: evaluate the run first (`waymark eval`)", eval_path.display()))?;
-    let eval: EvalFile = serde_json::from_str(&text).with_context(|| format!("reading {}", eval_path.display()))?;
+    let eval = SavedReport::load(&eval_path, "evaluate the run first (`waymark eval`)")?;
     let agent = run.agent.name().to_string();
     let cell = CellResult {
         agent: agent.clone(),
@@ -147,6 +145,7 @@ fn single_run(dir: &Path) -> Result<(Table, CellResult)> {
         success_rate: eval.success_rate,
         per_task_success: eval.per_task_success,
         episodes: eval.episodes,
+        mean_final_distance: Some(eval.mean_final_distance),
         train_steps: eval.checkpoint_step as usize,
         train_seconds: 0.0,
         eval_seconds: eval.seconds,
@@ -159,18 +158,6 @@ fn single_run(dir: &Path) -> Result<(Table, CellResult)> {
     let plan = Plan::new(vec![agent], vec![run.env.clone()], vec![run.seed], run.preset.name.clone())?;
     let table = Table::new(&plan, std::slice::from_ref(&cell))?;
     Ok((table, cell))
-}
-
-/// The fields of an `eval.json` a report reads.
-#[derive(serde::Deserialize)]
-struct EvalFile {
-    checkpoint_step: u64,
-    episodes: usize,
-    success_rate: f64,
-    per_task_success: Vec<f64>,
-    seconds: f64,
-    #[serde(default)]
-    paths: Vec<EpisodePath>,
 }
 
 /// The run's losses: every `*/loss` metric of its `train` rows.
@@ -305,23 +292,32 @@ impl Report {
     }
 
     fn table_html(&self) -> String {
-        let (header, rows) = self.table.rows();
-        let mut html = String::from("<h3>Table</h3>\n<table class=\"results\">\n<thead><tr>");
-        for h in &header {
-            html += &format!("<th>{}</th>", esc(h));
+        let mut html = results_table_html("Table", self.table.rows(), &self.table.caption());
+        if self.table.has_distances() {
+            html += &results_table_html("Distance left to the goal", self.table.distance_rows(), &self.table.distance_caption());
         }
-        html += "</tr></thead>\n<tbody>\n";
-        for row in rows {
-            html += "<tr>";
-            for (k, cell) in row.iter().enumerate() {
-                let tag = if k == 0 { "th" } else { "td" };
-                html += &format!("<{tag}>{}</{tag}>", esc(cell));
-            }
-            html += "</tr>\n";
-        }
-        html += &format!("</tbody>\n</table>\n<p>{}</p>\n", esc(&self.table.caption()));
         html
     }
+}
+
+/// An HTML results table under the heading `title`: `header` and `rows` as [`Table::rows`]
+/// gives them, each row's first cell its heading, then `caption`.
+fn results_table_html(title: &str, (header, rows): (Vec<String>, Vec<Vec<String>>), caption: &str) -> String {
+    let mut html = format!("<h3>{}</h3>\n<table class=\"results\">\n<thead><tr>", esc(title));
+    for h in &header {
+        html += &format!("<th>{}</th>", esc(h));
+    }
+    html += "</tr></thead>\n<tbody>\n";
+    for row in rows {
+        html += "<tr>";
+        for (k, cell) in row.iter().enumerate() {
+            let tag = if k == 0 { "th" } else { "td" };
+            html += &format!("<{tag}>{}</{tag}>", esc(cell));
+        }
+        html += "</tr>\n";
+    }
+    html += &format!("</tbody>\n</table>\n<p>{}</p>\n", esc(caption));
+    html
 }
 
 /// The page of `reports` (one per directory, in order): one HTML file with every chart inline,
