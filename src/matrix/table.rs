@@ -117,6 +117,9 @@ pub struct SeedSuccess {
     pub success: f64,
     /// Its evaluation episodes.
     pub episodes: usize,
+    /// Its mean final distance to the goal (m), when its cell records one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mean_final_distance: Option<f64>,
 }
 
 /// One env × agent entry of a [`Table`]; all success numbers in percent.
@@ -262,9 +265,16 @@ impl Table {
                 // The finished seeds' results, in plan seed order.
                 let results: Vec<&CellResult> =
                     plan.seeds.iter().filter_map(|&seed| by_cell.get(&Cell { agent: agent.clone(), env: env.clone(), seed }).copied()).collect();
-                let per_seed: Vec<SeedSuccess> =
-                    results.iter().map(|r| SeedSuccess { seed: r.seed, success: 100.0 * r.success_rate, episodes: r.episodes }).collect();
-                let finals: Vec<SeedEval> = results.iter().map(|r| (100.0 * r.success_rate, r.episodes, r.mean_final_distance)).collect();
+                let per_seed: Vec<SeedSuccess> = results
+                    .iter()
+                    .map(|r| SeedSuccess {
+                        seed: r.seed,
+                        success: 100.0 * r.success_rate,
+                        episodes: r.episodes,
+                        mean_final_distance: r.mean_final_distance,
+                    })
+                    .collect();
+                let finals: Vec<SeedEval> = per_seed.iter().map(|s| (s.success, s.episodes, s.mean_final_distance)).collect();
                 let last = BudgetEntry::of(final_steps.unwrap_or(0), &finals);
                 let curve = budgets
                     .iter()
