@@ -3,8 +3,8 @@
 of a bench out dir, read from the runs' own files: the `eval` rows of `metrics.jsonl` (the
 preset's `eval_at`, on the training env), and `eval.json`, `eval@ENV.json` and
 `eval@ENV.stepN.json` (the final evaluation and the EVAL@TRAIN envs' curve points). The bench
-tables give success only; at the floor of a hard maze the distance left is what separates
-agents, and this is where docs/results/qphil.md takes its distances from.
+tables give the distances' means over seeds; this gives each run's, at every budget, which is
+where docs/results/qphil.md takes its per-seed distances from.
 
 usage: scripts/run_distances.py BENCH_OUT_DIR   (the dir holding runs/)
 """
