@@ -553,7 +553,7 @@ mod tests {
         write_cell(&dir.0, &other).unwrap();
         std::fs::write(run.join("eval@r.json"), report("r", 4, 30.0)).unwrap();
         let e = err(fill_distances(&dir.0));
-        assert!(e.contains("missing") || e.contains("gone"), "{e}");
+        assert!(e.contains("eval.json") && e.contains("run directory is gone"), "{e}");
         std::fs::write(run.join("eval.json"), report("l", 3, 12.5)).unwrap();
         let e = err(fill_distances(&dir.0));
         assert!(e.contains("is not the evaluation of gcbc on r@l seed 0") && e.contains("4 of 10"), "{e}");
