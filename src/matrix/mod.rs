@@ -499,10 +499,10 @@ mod tests {
         ];
         let t = Table::new(&p, &results).unwrap();
         let gcbc = t.entry("m", "gcbc").unwrap();
-        assert_eq!((gcbc.distance, gcbc.curve[0].distance), (Some(35.0), Some(47.0)));
+        assert_eq!((gcbc.mean_final_distance, gcbc.curve[0].mean_final_distance), (Some(35.0), Some(47.0)));
         assert_eq!(gcbc.per_seed.iter().map(|s| s.mean_final_distance).collect::<Vec<_>>(), [Some(40.0), Some(30.0)]);
         let hiql = t.entry("m", "hiql").unwrap();
-        assert_eq!((hiql.distance, hiql.curve[0].distance), (None, Some(26.0)));
+        assert_eq!((hiql.mean_final_distance, hiql.curve[0].mean_final_distance), (None, Some(26.0)));
         assert!(t.has_distances());
         let md = t.to_markdown();
         let distance_table = &md[md.match_indices("| env |").nth(1).expect("a second table").0..];

@@ -142,7 +142,7 @@ pub struct TableEntry {
     /// Mean over the finished seeds of their mean final distance to the goal (m); `None` when
     /// none finished or one lacks its distance ([`CellResult::mean_final_distance`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub distance: Option<f64>,
+    pub mean_final_distance: Option<f64>,
     /// The finished seeds' success, in plan seed order.
     pub per_seed: Vec<SeedSuccess>,
     /// The learning curve: the same statistics at each of the table's [`Table::budgets`].
@@ -159,9 +159,9 @@ pub struct BudgetEntry {
     pub mean: Option<f64>,
     pub std: Option<f64>,
     pub ci95: Option<[f64; 2]>,
-    /// Mean final distance to the goal (m) over the seeds, as [`TableEntry::distance`].
+    /// Mean final distance to the goal (m) over the seeds, as [`TableEntry::mean_final_distance`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub distance: Option<f64>,
+    pub mean_final_distance: Option<f64>,
 }
 
 /// One seed's evaluation at a budget: success in percent, episodes, mean final distance (m)
@@ -174,9 +174,9 @@ impl BudgetEntry {
         let values: Vec<f64> = seeds.iter().map(|s| s.0).collect();
         let stats = mean_std(&values);
         let distances: Option<Vec<f64>> = seeds.iter().map(|s| s.2).collect();
-        let distance = distances.and_then(|d| mean_std(&d)).map(|(mean, _)| mean);
+        let mean_final_distance = distances.and_then(|d| mean_std(&d)).map(|(mean, _)| mean);
         let episodes: Vec<(f64, usize)> = seeds.iter().map(|s| (s.0, s.1)).collect();
-        BudgetEntry { steps, n: seeds.len(), mean: stats.map(|s| s.0), std: stats.map(|s| s.1), ci95: bootstrap_ci95(&episodes), distance }
+        BudgetEntry { steps, n: seeds.len(), mean: stats.map(|s| s.0), std: stats.map(|s| s.1), ci95: bootstrap_ci95(&episodes), mean_final_distance }
     }
 
     /// As [`TableEntry::render`], with `planned` seeds planned.
@@ -295,7 +295,7 @@ impl Table {
                     mean: last.mean,
                     std: last.std,
                     ci95: last.ci95,
-                    distance: last.distance,
+                    mean_final_distance: last.mean_final_distance,
                     per_seed,
                     curve,
                 });
@@ -337,7 +337,7 @@ impl Table {
 
     /// Whether any entry, at any budget, holds a mean final distance.
     pub fn has_distances(&self) -> bool {
-        self.entries.iter().any(|e| e.distance.is_some() || e.curve.iter().any(|p| p.distance.is_some()))
+        self.entries.iter().any(|e| e.mean_final_distance.is_some() || e.curve.iter().any(|p| p.mean_final_distance.is_some()))
     }
 
     /// The rows of the distance table, shaped as [`Table::rows`]: each cell the mean final
@@ -345,7 +345,7 @@ impl Table {
     /// hard maze, where every success rate is 0, this is what still ranks the agents.
     pub fn distance_rows(&self) -> (Vec<String>, Vec<Vec<String>>) {
         let metres = |d: Option<f64>| d.map_or(MISSING.to_string(), |d| format!("{d:.1}"));
-        self.grid(|entry| metres(entry.distance), |_, point| metres(point.distance))
+        self.grid(|entry| metres(entry.mean_final_distance), |_, point| metres(point.mean_final_distance))
     }
 
     /// The rows of [`Table::rows`], each final cell `final_text(entry)` and each budget's cell
@@ -431,7 +431,7 @@ impl Table {
                 num(lo),
                 num(hi),
                 seeds.join(" "),
-                num(e.distance)
+                num(e.mean_final_distance)
             ));
         }
         csv
