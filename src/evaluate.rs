@@ -145,6 +145,9 @@ pub struct Outcome {
     pub episodes: usize,
     /// Mean distance (m) to the goal at the end; 0 when there are no such episodes.
     pub mean_final_distance: f64,
+    /// Episodes that ended with the ant on the floor ([`EpisodeTrace::ended_fallen`]): a
+    /// policy's failures split into falls and the rest, for every agent alike.
+    pub fallen: usize,
     /// Per event kind, how often it happened in these episodes.
     pub events: BTreeMap<&'static str, EventCounts>,
 }
@@ -166,6 +169,7 @@ impl Outcome {
         for trace in traces {
             outcome.episodes += 1;
             outcome.mean_final_distance += trace.final_distance();
+            outcome.fallen += usize::from(trace.ended_fallen());
             let mut seen = BTreeSet::new();
             for event in &trace.events {
                 let counts = outcome.events.entry(event.kind).or_default();
@@ -186,9 +190,13 @@ impl Outcome {
         outcome
     }
 
-    /// One line: `43 failed, ending 10.7 m from the goal; pi_goal in 26 (1.0 each), ...`.
+    /// One line: `43 failed, ending 10.7 m from the goal, 5 of them on the floor; pi_goal in 26
+    /// (1.0 each), ...`.
     pub fn describe(&self, what: &str) -> String {
         let mut line = format!("{} {what}, ending {:.1} m from the goal", self.episodes, self.mean_final_distance);
+        if self.fallen > 0 {
+            line += &format!(", {} of them on the floor", self.fallen);
+        }
         for (kind, c) in &self.events {
             line += &format!("; {kind} in {} ({:.1} per episode", c.episodes, c.mean_per_episode);
             if c.mean_points > 0.0 {
@@ -463,5 +471,31 @@ mod tests {
         assert_eq!(report_file(&quick), "eval.set.e5.json");
         assert_eq!(report_file(&ReportKey { seed: 3, temperature: 1.0, ..protocol }), "eval.seed3.t1.json");
         assert_eq!(report_file(&ReportKey { checkpoint: Some(5000), ..protocol }), "eval.step5000.json");
+    }
+
+    #[test]
+    fn outcomes_count_the_ants_that_ended_on_the_floor() {
+        let trace = |torso_z: Vec<f64>| EpisodeTrace {
+            index: 0,
+            task: 0,
+            start_xy: [0.0, 0.0],
+            goal_xy: [3.0, 4.0],
+            xy: vec![[0.0, 0.0]; torso_z.len().max(1)],
+            torso_z,
+            actions: Vec::new(),
+            waypoints: Vec::new(),
+            subgoals: Vec::new(),
+            values: Vec::new(),
+            events: Vec::new(),
+            success: false,
+            steps: 0,
+        };
+        // Down and staying down, down for a moment and up again, walking, the point mass.
+        let traces = [trace(vec![0.75, 0.5, 0.27]), trace(vec![0.75, 0.3, 0.55]), trace(vec![0.75, 0.6]), trace(Vec::new())];
+        let outcome = Outcome::of(traces.iter());
+        assert_eq!((outcome.episodes, outcome.fallen), (4, 1));
+        assert_eq!(outcome.mean_final_distance, 5.0);
+        let line = outcome.describe("failed");
+        assert!(line.starts_with("4 failed, ending 5.0 m from the goal, 1 of them on the floor"), "{line}");
     }
 }

@@ -108,6 +108,10 @@ const PATH_RADIUS: f32 = 0.05;
 const MARKER_RADIUS: f32 = 0.3;
 const WAYPOINT_RADIUS: f32 = 0.15;
 const TORSO_RADIUS: f32 = 0.25;
+/// Torso height (m) below which the ant lies on the floor, on its back or side: its torso is a
+/// sphere of radius 0.25 that the legs hold at 0.48 m or more while it walks, and in the ultra
+/// table's recordings an ant that went below this stayed down for the rest of the episode.
+pub const FALLEN_TORSO_Z: f64 = 0.35;
 
 /// One rolled-out episode, as the rollout command hands it to [`Recorder::log_episode`].
 #[derive(Clone, Debug, PartialEq)]
@@ -167,6 +171,12 @@ impl EpisodeTrace {
     /// How far from the goal the episode ended (m).
     pub fn final_distance(&self) -> f64 {
         distance(*self.xy.last().expect("a trace starts with its reset position"), self.goal_xy)
+    }
+
+    /// Whether the episode ended with the ant's torso on the floor ([`FALLEN_TORSO_Z`]), where
+    /// it does not walk on; never for the point mass.
+    pub fn ended_fallen(&self) -> bool {
+        self.torso_z.last().is_some_and(|&z| z < FALLEN_TORSO_Z)
     }
 
     /// Appends one step: the action applied and where it left the robot.
