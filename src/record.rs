@@ -110,7 +110,7 @@ const WAYPOINT_RADIUS: f32 = 0.15;
 const TORSO_RADIUS: f32 = 0.25;
 /// Torso height (m) below which the ant lies on the floor, on its back or side: its torso is a
 /// sphere of radius 0.25 that the legs hold at 0.48 m or more while it walks, and in the ultra
-/// table's recordings an ant that went below this stayed down for the rest of the episode.
+/// table's recordings an ant that went below this spent nearly all the rest of its episode there.
 pub const FALLEN_TORSO_Z: f64 = 0.35;
 
 /// One rolled-out episode, as the rollout command hands it to [`Recorder::log_episode`].
