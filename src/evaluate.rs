@@ -15,6 +15,8 @@ use serde::{Deserialize, Serialize};
 
 use waymark_base::atomic::write_atomic;
 use waymark_base::rng::{derive_seed, rng_from_seed};
+use waymark_datasets::check::ensure_fits;
+use waymark_datasets::read_with_validation;
 use waymark_envs::maze::{CELL_SIZE, MazeGrid};
 use waymark_envs::vector::{AutoresetMode, VectorEnv};
 use waymark_envs::{Env, MazeEnv, ResetOptions};
@@ -25,7 +27,7 @@ use waymark_registry::{EnvSpec, Registry};
 
 use crate::progress::Progress;
 use crate::record::{EpisodeTrace, Layout, Recorder, distance, task_counts};
-use crate::run::{RunFile, agent_context, load_agent};
+use crate::run::{RunFile, agent_context, load_agent, streams};
 
 /// Envs stepped together; more only adds memory once both cores are busy.
 const MAX_PARALLEL_ENVS: usize = 64;
@@ -291,6 +293,14 @@ pub fn evaluate(req: &EvalRequest, registry: &Registry) -> Result<(EvalReport, V
     let (mut agent, restored) = load_agent(&run, &req.run, &ctx, req.checkpoint)?;
     let step = restored.step;
     ensure!(step > 0, "{} has no checkpoint yet: train it first", req.run.display());
+    if agent.needs_training_data() {
+        // The split training used, so the agent derives what it derived then.
+        let (train_data, _, _) = read_with_validation(&run.dataset).with_context(|| format!("loading {}", run.dataset.display()))?;
+        ensure_fits(&run.dataset, &train_data, &run.env_spec(registry)?.config)?;
+        agent
+            .prepare(&train_data, None, derive_seed(run.seed, streams::PREPARE), &|_| {})
+            .context("preparing the restored agent on its training data")?;
+    }
     let episodes = req.episodes.unwrap_or(run.preset.eval_episodes);
     ensure!((1..=MAX_EPISODES).contains(&episodes), "--episodes must be between 1 and {MAX_EPISODES}, not {episodes}");
     ensure!(req.temperature.is_finite() && req.temperature >= 0.0, "--temperature must be a non-negative number");

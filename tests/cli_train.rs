@@ -511,7 +511,19 @@ fn qphil_trains_plans_and_reaches_pointmaze_goals() {
     // Issue 20's inference changes, by name: resync after a drift, the nearest-to-goal fallback.
     let resync = json(&set(&["inference.replan=resync", "inference.fallback=nearest_goal", "inference.plan_samples=4"]));
     assert_eq!(resync["episodes"], 4, "{resync}");
-    assert!(stderr(&set(&["inference.replann=never"])).contains("no field `replann` there; its fields are fallback, plan_samples, replan"));
+    // Plans that take a step the data never takes are dropped: the restored agent reads the
+    // run's dataset for the data's landmark changes, and says so when it is gone.
+    let seen = json(&set(&["inference.seen_steps_only=true", "inference.plan_samples=4"]));
+    assert_eq!(seen["episodes"], 4, "{seen}");
+    let away = format!("{data}.away");
+    std::fs::rename(data, &away).unwrap();
+    let err = stderr(&set(&["inference.seen_steps_only=true", "inference.plan_samples=4"]));
+    assert!(err.contains("loading") && err.contains(data), "{err}");
+    std::fs::rename(&away, data).unwrap();
+    assert!(
+        stderr(&set(&["inference.replann=never"]))
+            .contains("no field `replann` there; its fields are fallback, plan_samples, replan, seen_steps_only")
+    );
     assert!(stderr(&set(&["inference.plan_samples=many"])).contains("plan_samples"));
     assert!(stderr(&set(&["type=hiql"])).contains("agent type"));
     // The report sums up the events of the failed and the successful episodes: every episode

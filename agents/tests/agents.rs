@@ -391,3 +391,32 @@ fn qphil_landmark_targets_further_ahead_change_what_pi_landmark_learns() {
         assert!(err.contains("landmarks_ahead must be 1 to"), "{err}");
     }
 }
+
+/// With `inference.seen_steps_only`, a restored QPHIL cannot plan until `prepare` has given it
+/// the data's landmark changes (checkpoints do not hold them); then it acts as the agent it was
+/// restored from.
+#[test]
+fn qphil_seen_steps_only_plans_after_the_training_data_is_read_again() {
+    let data = circle_data();
+    let maze = waymark_learn::MazeFacts { free_cells: 4, extent: [2.0, 2.0] };
+    let ctx = AgentContext { obs_dim: 2, goal_dim: 2, action_dim: 1, seed: 0, maze: Some(maze) };
+    let mut json = serde_json::to_value(small_config("qphil")).unwrap();
+    assert!(!small_config("qphil").build(&ctx).unwrap().needs_training_data(), "Algorithm 1 needs no data to act");
+    json["inference"]["seen_steps_only"] = serde_json::json!(true);
+    json["inference"]["plan_samples"] = serde_json::json!(4);
+    let config = config_from_json(json).unwrap();
+    let mut agent = config.build(&ctx).unwrap();
+    agent.prepare(&data, None, 5, &|_| {}).unwrap();
+    let state: HashMap<String, Tensor> = agent.state().unwrap().into_iter().collect();
+    let mut restored = config.build(&ctx).unwrap();
+    restored.load_state(&state).unwrap();
+    assert!(restored.needs_training_data());
+    let obs: Vec<f32> = data.observations().data()[..16].to_vec();
+    let goals: Vec<f32> = data.observations().data()[400..416].to_vec();
+    let (obs, goals) = (Rows::new(&obs, 2).unwrap(), Rows::new(&goals, 2).unwrap());
+    let err = restored.act(obs, goals, 0.0, &mut rng_from_seed(7)).unwrap_err().to_string();
+    assert!(err.contains("seen_steps_only") && err.contains("prepare"), "{err}");
+    restored.prepare(&data, None, 5, &|_| {}).unwrap();
+    let expected = agent.act(obs, goals, 0.0, &mut rng_from_seed(7)).unwrap();
+    assert_eq!(restored.act(obs, goals, 0.0, &mut rng_from_seed(7)).unwrap(), expected);
+}

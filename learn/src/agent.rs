@@ -262,6 +262,13 @@ pub trait Agent: Send {
     ) -> Result<Vec<(String, Metrics)>, AgentError> {
         Ok(Vec::new())
     }
+    /// Whether a restored agent needs [`Agent::prepare`] on its training data before it can
+    /// act: its inference, as configured, reads something it derives from the data and
+    /// checkpoints do not hold (QPHIL's `inference.seen_steps_only`). Evaluation then reads the
+    /// run's dataset first.
+    fn needs_training_data(&self) -> bool {
+        false
+    }
     /// One gradient step on `batch`; returns the step's metrics.
     fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError>;
     /// The training losses on `batch` without changing the agent (validation).

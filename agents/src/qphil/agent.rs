@@ -20,7 +20,7 @@
 //! Plans are sampled at the planner's temperature (0.9) whatever the action temperature, as in
 //! the paper; the evaluation's temperature 0 applies to the low-level policies.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 
 use candle_core::{Tensor, Var};
 use rand::seq::SliceRandom;
@@ -28,9 +28,9 @@ use serde::{Deserialize, Serialize};
 use waymark_base::rng::{WaymarkRng, rng_from_seed};
 use waymark_datasets::Dataset;
 
-use super::inference::{Control, InferenceConfig, PlanEvent, PlanFollower, best_plan};
+use super::inference::{Control, InferenceConfig, PlanEvent, PlanFollower, best_plan, seen_step_plans};
 use super::planner::{Planner, PlannerConfig};
-use super::sequences::{Token, clean, stitch};
+use super::sequences::{Token, clean, landmark_changes, stitch};
 use super::tokenizer::{Tokenizer, TokenizerConfig, TripletBatch, TripletSampler, token_consistency};
 use waymark_learn::agent::{AgentEvent, BatchTensors, LandmarkMap, NamedConfig, checkpoint_tensors, gradient_step, load_checkpoint, xy_of};
 use waymark_learn::ivl::{IvlInputs, IvlLearner, IvlSettings};
@@ -211,6 +211,8 @@ pub struct Qphil {
     /// The landmarks of the training and validation datasets' rows.
     train_rows: RowLandmarks,
     validation_rows: Option<RowLandmarks>,
+    /// The changes of landmark the training trajectories make (for `inference.seen_steps_only`).
+    seen_steps: HashSet<(Token, Token)>,
     updates: u64,
     seed: u64,
     /// Per evaluation slot; ordered, so plans draw from the RNG in slot order.
@@ -312,6 +314,7 @@ impl Qphil {
             landmark_xy,
             train_rows: RowLandmarks::default(),
             validation_rows: None,
+            seen_steps: HashSet::new(),
             updates: 0,
             seed: ctx.seed,
             episodes: BTreeMap::new(),
@@ -478,7 +481,16 @@ impl Qphil {
         }
         let mut plans = self.planner.plan(&goals, &histories, self.config.planner.temperature, rng)?.into_iter();
         for f in followers.iter_mut() {
-            let samples: Vec<Vec<Token>> = plans.by_ref().take(n).collect();
+            let mut samples: Vec<Vec<Token>> = plans.by_ref().take(n).collect();
+            if self.config.inference.seen_steps_only {
+                if self.seen_steps.is_empty() {
+                    return Err(AgentError::Invalid(
+                        "inference.seen_steps_only needs the training data's landmark changes: prepare the agent first".into(),
+                    ));
+                }
+                let from = *f.history().last().expect("the history starts with the start landmark");
+                samples = seen_step_plans(samples, from, &self.seen_steps);
+            }
             f.set_plan(best_plan(samples, f.goal(), self.config.inference.fallback, &self.landmark_xy));
         }
         Ok(())
@@ -592,12 +604,18 @@ impl Agent for Qphil {
         }
         self.train_rows = self.row_landmarks(data, &xy)?;
         self.validation_rows = validation.map(|v| self.row_landmarks(v, &xy_rows(v))).transpose()?;
+        self.seen_steps = landmark_changes(&self.train_rows.own, data.trajectories());
         self.landmark_xy = self.tokenizer.landmark_positions()?;
         if !self.prepared {
             rows.extend(self.fit_planner(data, &mut rng, progress)?);
             self.prepared = true;
         }
         Ok(rows)
+    }
+
+    /// The data's landmark changes are rebuilt from the dataset, not checkpointed.
+    fn needs_training_data(&self) -> bool {
+        self.config.inference.seen_steps_only
     }
 
     fn update(&mut self, batch: &GoalBatch) -> Result<Metrics, AgentError> {

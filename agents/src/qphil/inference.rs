@@ -13,6 +13,8 @@
 //!   planned) makes its successor on the route the target, so `pi_landmark` is asked only for
 //!   pairs it was trained on (its own landmark and the next one); off the route, plan again.
 
+use std::collections::HashSet;
+
 use serde::{Deserialize, Serialize};
 
 use super::sequences::Token;
@@ -56,11 +58,17 @@ pub struct InferenceConfig {
     /// The plan to follow when no sample ends at the goal's landmark (runs written before
     /// this setting existed read `shortest`).
     pub fallback: Fallback,
+    /// Before choosing, drop the samples that take a step no training trajectory takes (a
+    /// change of landmark the data never makes, such as a jump across the maze): `pi_landmark`
+    /// was trained on the data's changes only, and stands still before a target that is not
+    /// next to its landmark. When every sample takes such a step, all are kept. Algorithm 1
+    /// has no such rule (`false`); it acts only with `plan_samples` above 1.
+    pub seen_steps_only: bool,
 }
 
 impl Default for InferenceConfig {
     fn default() -> InferenceConfig {
-        InferenceConfig { replan: Replan::Never, plan_samples: 1, fallback: Fallback::Shortest }
+        InferenceConfig { replan: Replan::Never, plan_samples: 1, fallback: Fallback::Shortest, seen_steps_only: false }
     }
 }
 
@@ -195,6 +203,13 @@ impl PlanFollower {
     }
 }
 
+/// The plans (each from landmark `from`) whose every change of landmark is in `seen`, or all of
+/// them when none is.
+pub fn seen_step_plans(plans: Vec<Vec<Token>>, from: Token, seen: &HashSet<(Token, Token)>) -> Vec<Vec<Token>> {
+    let walkable = |plan: &Vec<Token>| std::iter::once(&from).chain(plan).zip(plan).all(|(&a, &b)| a == b || seen.contains(&(a, b)));
+    if plans.iter().any(walkable) { plans.into_iter().filter(walkable).collect() } else { plans }
+}
+
 /// Of several sampled plans, the shortest that ends at `goal`; when none does, the one
 /// `fallback` picks (`landmark_xy`: each landmark's decoded position).
 pub fn best_plan(plans: Vec<Vec<Token>>, goal: Token, fallback: Fallback, landmark_xy: &[[f32; 2]]) -> Vec<Token> {
@@ -278,6 +293,26 @@ mod tests {
         assert_eq!(best_plan(vec![vec![2, 3, 5, 4], vec![2, 4], vec![2]], 4, Fallback::Shortest, &xy), vec![2, 4]);
         assert_eq!(best_plan(vec![vec![2, 3, 5], vec![2, 6]], 4, Fallback::Shortest, &xy), vec![2, 6]);
         assert_eq!(best_plan(vec![], 4, Fallback::NearestGoal, &xy), Vec::<Token>::new());
+    }
+
+    #[test]
+    fn plans_with_a_step_the_data_never_takes_are_dropped_unless_all_take_one() {
+        // The data walks 1 -> 2 -> 3 -> 4 and back from 4 to 3.
+        let seen: HashSet<(Token, Token)> = [(1, 2), (2, 3), (3, 4), (4, 3)].into_iter().collect();
+        let jump = vec![4];
+        let walk = vec![2, 3, 4];
+        // A plan may start with the landmark it is planned from.
+        let from_itself = vec![1, 2, 3];
+        let kept = seen_step_plans(vec![jump.clone(), walk.clone(), from_itself.clone()], 1, &seen);
+        assert_eq!(kept, vec![walk.clone(), from_itself]);
+        // The first step counts: 2 -> 3 -> 4 is walkable from 1, not from 3 (3 -> 2 is unseen).
+        assert_eq!(seen_step_plans(vec![walk.clone(), jump.clone()], 3, &seen), vec![jump.clone()]);
+        // None walkable: all kept, for best_plan's rule.
+        assert_eq!(seen_step_plans(vec![jump.clone(), vec![3, 1]], 2, &seen), vec![jump, vec![3, 1]]);
+        // With the filter, best of n picks the walk; without, the shortest plan that reaches 4 is the jump.
+        let xy = [[0.0, 0.0]; 5];
+        assert_eq!(best_plan(vec![vec![4], walk.clone()], 4, Fallback::Shortest, &xy), vec![4]);
+        assert_eq!(best_plan(seen_step_plans(vec![vec![4], walk.clone()], 1, &seen), 4, Fallback::Shortest, &xy), walk);
     }
 
     #[test]
