@@ -14,7 +14,7 @@ use waymark_learn::agent::{config_from_json, default_config, named_configs};
 use waymark_learn::{Agent, AgentContext, GoalBatch, GoalSampler, Rows};
 
 /// Names the registry must hold (the committed results use them).
-const KNOWN: [&str; 15] = [
+const KNOWN: [&str; 16] = [
     "crl",
     "gcbc",
     "gcbc-paper",
@@ -29,6 +29,7 @@ const KNOWN: [&str; 15] = [
     "hiql-norep-paper",
     "qphil",
     "qphil-noaug",
+    "qphil-seen-steps",
     "qrl",
 ];
 
@@ -171,6 +172,10 @@ fn every_agent_trains_and_its_state_round_trips() {
         let state: HashMap<String, Tensor> = agent.state().unwrap().into_iter().collect();
         let mut other = config.build(&AgentContext { seed: 99, ..ctx.clone() }).unwrap();
         other.load_state(&state).unwrap();
+        // As evaluation does: what the agent derives from the data is rebuilt from it.
+        if other.needs_training_data() {
+            other.prepare(&data, None, 5, &|_| {}).unwrap();
+        }
         let (obs, goals) = (Rows::new(&batch.observations[..8], 2).unwrap(), Rows::new(&batch.actor_goals[..8], 2).unwrap());
         let a = agent.act(obs, goals, 0.0, &mut rng_from_seed(7)).unwrap();
         assert_eq!(a, other.act(obs, goals, 0.0, &mut rng_from_seed(7)).unwrap(), "{name}");

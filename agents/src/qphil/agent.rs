@@ -167,6 +167,13 @@ inventory::submit! {
     }
 }
 inventory::submit! {
+    NamedConfig {
+        name: "qphil-seen-steps",
+        summary: "QPHIL with the shortest of 8 sampled plans that reaches the goal's landmark among those whose every step the data takes (issue 20)",
+        make: || Box::new(QphilConfig::named("qphil-seen-steps", |c| c.inference = InferenceConfig { plan_samples: 8, seen_steps_only: true, ..InferenceConfig::default() })),
+    }
+}
+inventory::submit! {
     NamedConfig { name: "qphil-markov", summary: "QPHIL ablation: the planner sees the current landmark only", make: || Box::new(QphilConfig::named("qphil-markov", |c| c.planner.markov = true)) }
 }
 
@@ -765,7 +772,7 @@ mod tests {
     #[test]
     fn named_variants_round_trip_and_take_the_maze_tables_of_their_type() {
         use waymark_learn::agent::{config_from_json, default_config};
-        for name in ["qphil", "qphil-noaug", "qphil-noncontrastive", "qphil-markov", "qphil-replan"] {
+        for name in ["qphil", "qphil-noaug", "qphil-noncontrastive", "qphil-markov", "qphil-replan", "qphil-seen-steps"] {
             let config = default_config(name).unwrap();
             let json = serde_json::to_value(&config).unwrap();
             assert_eq!(json["type"], "qphil");
