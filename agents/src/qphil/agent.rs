@@ -30,7 +30,7 @@ use waymark_datasets::Dataset;
 
 use super::inference::{Control, InferenceConfig, PlanEvent, PlanFollower, best_plan, seen_step_plans};
 use super::planner::{Planner, PlannerConfig};
-use super::sequences::{Token, clean, landmark_changes, stitch};
+use super::sequences::{Token, clean, stitch};
 use super::tokenizer::{Tokenizer, TokenizerConfig, TripletBatch, TripletSampler, token_consistency};
 use waymark_learn::agent::{AgentEvent, BatchTensors, LandmarkMap, NamedConfig, checkpoint_tensors, gradient_step, load_checkpoint, xy_of};
 use waymark_learn::ivl::{IvlInputs, IvlLearner, IvlSettings};
@@ -218,7 +218,7 @@ pub struct Qphil {
     /// The landmarks of the training and validation datasets' rows.
     train_rows: RowLandmarks,
     validation_rows: Option<RowLandmarks>,
-    /// The changes of landmark the training trajectories make (for `inference.seen_steps_only`).
+    /// The steps between landmarks `pi_landmark` was trained on (for `inference.seen_steps_only`).
     seen_steps: HashSet<(Token, Token)>,
     updates: u64,
     seed: u64,
@@ -247,6 +247,16 @@ struct RowLandmarks {
     own: Vec<Token>,
     next: Vec<Token>,
     ahead: usize,
+}
+
+impl RowLandmarks {
+    /// The (landmark, target) pairs `pi_landmark` is trained on from these rows, less the
+    /// target that is the row's own landmark: the changes of landmark the trajectories make
+    /// (up to `ahead` at once).
+    fn trained_steps(&self) -> HashSet<(Token, Token)> {
+        let ahead = self.next.chunks(self.ahead.max(1));
+        self.own.iter().zip(ahead).flat_map(|(&a, next)| next.iter().filter(move |&&b| b != a).map(move |&b| (a, b))).collect()
+    }
 }
 
 /// For each row, the next `ahead` landmarks along its trajectory, each the landmark the
@@ -611,7 +621,7 @@ impl Agent for Qphil {
         }
         self.train_rows = self.row_landmarks(data, &xy)?;
         self.validation_rows = validation.map(|v| self.row_landmarks(v, &xy_rows(v))).transpose()?;
-        self.seen_steps = landmark_changes(&self.train_rows.own, data.trajectories());
+        self.seen_steps = self.train_rows.trained_steps();
         self.landmark_xy = self.tokenizer.landmark_positions()?;
         if !self.prepared {
             rows.extend(self.fit_planner(data, &mut rng, progress)?);
@@ -767,6 +777,18 @@ mod tests {
         let two = next_landmarks(&tokens, std::iter::once(0..6), 2);
         assert_eq!(two.chunks(2).collect::<Vec<_>>(), [[2, 1], [1, 3], [3, 4], [4, 4], [4, 4], [4, 4]]);
         assert_eq!(next_landmarks(&[7, 7], std::iter::once(0..2), 3), vec![7; 6]);
+    }
+
+    #[test]
+    fn trained_steps_are_the_changes_of_landmark_within_each_trajectory() {
+        let tokens = [1, 1, 2, 2, 3, 5, 5, 2];
+        let rows = |ahead| RowLandmarks { own: tokens.to_vec(), next: next_landmarks(&tokens, [0..5, 5..8], ahead), ahead };
+        // 3 -> 5 crosses from one trajectory into the next: no step either makes.
+        let one: HashSet<(Token, Token)> = [(1, 2), (2, 3), (5, 2)].into_iter().collect();
+        assert_eq!(rows(1).trained_steps(), one);
+        // Two ahead, pi_landmark also trains toward the landmark after next.
+        let two: HashSet<(Token, Token)> = [(1, 2), (1, 3), (2, 3), (5, 2)].into_iter().collect();
+        assert_eq!(rows(2).trained_steps(), two);
     }
 
     #[test]

@@ -58,11 +58,11 @@ pub struct InferenceConfig {
     /// The plan to follow when no sample ends at the goal's landmark (runs written before
     /// this setting existed read `shortest`).
     pub fallback: Fallback,
-    /// Before choosing, drop the samples that take a step no training trajectory takes (a
-    /// change of landmark the data never makes, such as a jump across the maze): `pi_landmark`
-    /// was trained on the data's changes only, and stands still before a target that is not
-    /// next to its landmark. When every sample takes such a step, all are kept. Algorithm 1
-    /// has no such rule (`false`); it acts only with `plan_samples` above 1.
+    /// Before choosing, drop the samples that take a step `pi_landmark` was not trained on (a
+    /// change of landmark no training trajectory makes, such as a jump across the maze): it
+    /// stands still before a target that is not next to its landmark. When every sample takes
+    /// such a step, all are kept. Algorithm 1 has no such rule (`false`); it acts only with
+    /// `plan_samples` above 1.
     pub seen_steps_only: bool,
 }
 

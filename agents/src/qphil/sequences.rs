@@ -81,20 +81,6 @@ pub fn clean_one(tokens: &[Token]) -> Vec<Token> {
     remove_cycles(&remove_wobble(&compress(tokens)))
 }
 
-/// The changes of landmark `(from, to)` that the trajectories (ranges of `tokens`, one token per
-/// state) make from one state to the next: the pairs `pi_landmark` is trained to walk.
-pub fn landmark_changes(tokens: &[Token], trajectories: impl IntoIterator<Item = std::ops::Range<usize>>) -> HashSet<(Token, Token)> {
-    let mut changes = HashSet::new();
-    for range in trajectories {
-        for pair in tokens[range].windows(2) {
-            if pair[0] != pair[1] {
-                changes.insert((pair[0], pair[1]));
-            }
-        }
-    }
-    changes
-}
-
 /// What [`clean`] and [`stitch`] did, for the logs.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SequenceStats {
@@ -229,15 +215,6 @@ mod tests {
         assert_eq!(kept, vec![vec![1, 2, 3], vec![4, 10]]);
         assert_eq!((stats.trajectories, stats.unique, stats.duplicates, stats.too_short), (4, 2, 1, 1));
         assert!((stats.mean_length - 2.5).abs() < 1e-12);
-    }
-
-    #[test]
-    fn landmark_changes_stay_within_trajectories() {
-        let tokens = [1, 1, 2, 2, 3, 5, 5, 2];
-        let changes = landmark_changes(&tokens, [0..5, 5..8]);
-        // 3 -> 5 crosses from one trajectory into the next: not a change either makes.
-        let expected: HashSet<(Token, Token)> = [(1, 2), (2, 3), (5, 2)].into_iter().collect();
-        assert_eq!(changes, expected);
     }
 
     /// A tiny landmark graph: two corridors that cross at landmark 5 and meet again at 9.
