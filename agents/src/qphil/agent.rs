@@ -218,8 +218,9 @@ pub struct Qphil {
     /// The landmarks of the training and validation datasets' rows.
     train_rows: RowLandmarks,
     validation_rows: Option<RowLandmarks>,
-    /// The steps between landmarks `pi_landmark` was trained on (for `inference.seen_steps_only`).
-    seen_steps: HashSet<(Token, Token)>,
+    /// The steps between landmarks `pi_landmark` was trained on (for `inference.seen_steps_only`);
+    /// `None` until `prepare` has read the training data.
+    seen_steps: Option<HashSet<(Token, Token)>>,
     updates: u64,
     seed: u64,
     /// Per evaluation slot; ordered, so plans draw from the RNG in slot order.
@@ -331,7 +332,7 @@ impl Qphil {
             landmark_xy,
             train_rows: RowLandmarks::default(),
             validation_rows: None,
-            seen_steps: HashSet::new(),
+            seen_steps: None,
             updates: 0,
             seed: ctx.seed,
             episodes: BTreeMap::new(),
@@ -500,13 +501,13 @@ impl Qphil {
         for f in followers.iter_mut() {
             let mut samples: Vec<Vec<Token>> = plans.by_ref().take(n).collect();
             if self.config.inference.seen_steps_only {
-                if self.seen_steps.is_empty() {
+                let Some(seen) = &self.seen_steps else {
                     return Err(AgentError::Invalid(
                         "inference.seen_steps_only needs the training data's landmark changes: prepare the agent first".into(),
                     ));
-                }
+                };
                 let from = *f.history().last().expect("the history starts with the start landmark");
-                samples = seen_step_plans(samples, from, &self.seen_steps);
+                samples = seen_step_plans(samples, from, seen);
             }
             f.set_plan(best_plan(samples, f.goal(), self.config.inference.fallback, &self.landmark_xy));
         }
@@ -621,7 +622,7 @@ impl Agent for Qphil {
         }
         self.train_rows = self.row_landmarks(data, &xy)?;
         self.validation_rows = validation.map(|v| self.row_landmarks(v, &xy_rows(v))).transpose()?;
-        self.seen_steps = self.train_rows.trained_steps();
+        self.seen_steps = Some(self.train_rows.trained_steps());
         self.landmark_xy = self.tokenizer.landmark_positions()?;
         if !self.prepared {
             rows.extend(self.fit_planner(data, &mut rng, progress)?);
