@@ -15,8 +15,6 @@ use serde::{Deserialize, Serialize};
 
 use waymark_base::atomic::write_atomic;
 use waymark_base::rng::{derive_seed, rng_from_seed};
-use waymark_datasets::check::ensure_fits;
-use waymark_datasets::read_with_validation;
 use waymark_envs::maze::{CELL_SIZE, MazeGrid};
 use waymark_envs::vector::{AutoresetMode, VectorEnv};
 use waymark_envs::{Env, MazeEnv, ResetOptions};
@@ -295,8 +293,7 @@ pub fn evaluate(req: &EvalRequest, registry: &Registry) -> Result<(EvalReport, V
     ensure!(step > 0, "{} has no checkpoint yet: train it first", req.run.display());
     if agent.needs_training_data() {
         // The split training used, so the agent derives what it derived then.
-        let (train_data, _, _) = read_with_validation(&run.dataset).with_context(|| format!("loading {}", run.dataset.display()))?;
-        ensure_fits(&run.dataset, &train_data, &run.env_spec(registry)?.config)?;
+        let (train_data, _, _) = run.datasets(&run.env_spec(registry)?.config)?;
         agent
             .prepare(&train_data, None, derive_seed(run.seed, streams::PREPARE), &|_| {})
             .context("preparing the restored agent on its training data")?;

@@ -21,7 +21,9 @@ use serde::{Deserialize, Serialize};
 use waymark_base::atomic::write_atomic;
 use waymark_base::rng::derive_seed;
 use waymark_datasets::cache::{CollectStats, cached_path, collect_or_reuse, data_dir};
+use waymark_datasets::check::ensure_fits;
 use waymark_datasets::settings::{COLLECTOR_VERSION, CollectSettings, D4RL_ACTION_NOISE};
+use waymark_datasets::{Dataset, read_with_validation};
 use waymark_envs::MazeEnvConfig;
 use waymark_envs::maze::{CELL_SIZE, MazeGrid};
 use waymark_learn::nn::checkpoint;
@@ -71,6 +73,16 @@ impl RunFile {
             Some(spec) => Ok(spec.clone()),
             None => Ok(registry.spec(&self.env)?),
         }
+    }
+
+    /// The run's training and validation data, each checked against the env trained on
+    /// (`config`), and whether the validation part was split off the training file (it has no
+    /// `-val` twin).
+    pub fn datasets(&self, config: &MazeEnvConfig) -> Result<(Dataset, Dataset, bool)> {
+        let (train, val, split) = read_with_validation(&self.dataset).with_context(|| format!("loading {}", self.dataset.display()))?;
+        ensure_fits(&self.dataset, &train, config)?;
+        ensure_fits(&self.dataset, &val, config)?;
+        Ok((train, val, split))
     }
 
     /// Writes `dir/run.json`, or checks that the one there is this run (a run written before

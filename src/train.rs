@@ -12,8 +12,6 @@ use serde::Serialize;
 
 use waymark_base::atomic::{remove_stale_temps, write_atomic};
 use waymark_base::rng::{derive_seed, rng_from_seed};
-use waymark_datasets::check::ensure_fits;
-use waymark_datasets::read_with_validation;
 use waymark_learn::agent::{config_from_json, config_with_overrides, default_config};
 use waymark_learn::preset::{apply_maze_settings, apply_preset_settings};
 use waymark_learn::{AgentConfig, GoalBatch, GoalSampler, Preset};
@@ -167,13 +165,11 @@ pub fn train(req: &TrainRequest, registry: &Registry, show_progress: bool) -> Re
     for folder in [dir.to_path_buf(), dir.join("checkpoints")] {
         remove_stale_temps(&folder)?;
     }
-    let (train_data, val_data, split) = read_with_validation(&run.dataset).with_context(|| format!("loading {}", run.dataset.display()))?;
+    let spec = run.env_spec(registry)?;
+    let (train_data, val_data, split) = run.datasets(&spec.config)?;
     if split && show_progress {
         eprintln!("{} has no -val twin: its last tenth of trajectories gives the validation loss", run.dataset.display());
     }
-    let spec = run.env_spec(registry)?;
-    ensure_fits(&run.dataset, &train_data, &spec.config)?;
-    ensure_fits(&run.dataset, &val_data, &spec.config)?;
     let ctx = agent_context(train_data.obs_dim(), train_data.action_dim(), &spec.config.maze.grid, run.seed);
     let resumed = !checkpoints(dir)?.is_empty();
     let (mut agent, restored) = load_agent(&run, dir, &ctx, None)?;
